@@ -1,0 +1,26 @@
+"""Airframes flown by JSBSim: the intruders (multirotor, VTOL quadplane) and the ownship hexarotor.
+
+Public API: :func:`load`, :func:`dimensions`, :data:`PLATFORMS`, and the types below.
+``aircraft`` imports no other project package.
+"""
+
+from aircraft.base import Airframe, AircraftError, CommandResult, VelocityControlled
+from aircraft.geodesy import Site
+from aircraft.registry import PLATFORMS, dimensions, load
+from aircraft.state import AircraftState, AirframeDimensions
+from aircraft.wind import CALM, Wind
+
+__all__ = [
+    "CALM",
+    "PLATFORMS",
+    "AircraftError",
+    "AircraftState",
+    "Airframe",
+    "AirframeDimensions",
+    "CommandResult",
+    "Site",
+    "VelocityControlled",
+    "Wind",
+    "dimensions",
+    "load",
+]
