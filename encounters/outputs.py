@@ -1,0 +1,63 @@
+"""Writing a run's outputs: all files are made in a staging folder and moved in at the end,
+so an error leaves nothing half-written in ``--out``."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from encounters.errors import OutputError
+from encounters.plots import plot_run
+from encounters.simulation import EncounterRun
+
+RESULT_FILE = "result.json"
+LOG_FILE = "trajectory.parquet"
+PLOT_FILE = "trajectory.png"
+TIMING_FILE = "timing.json"
+
+
+def check_output_dir(out_dir: Path) -> None:
+    """Fail early (before any simulation) if out_dir cannot be created or written."""
+    target = out_dir if out_dir.exists() else next(
+        (p for p in out_dir.parents if p.exists()), Path("."))
+    if out_dir.exists() and not out_dir.is_dir():
+        raise OutputError(f"--out {out_dir}: exists and is not a directory")
+    if not os.access(target, os.W_OK | os.X_OK):
+        raise OutputError(f"--out {out_dir}: {target} is not writable")
+
+
+def write_run_outputs(run: EncounterRun, out_dir: Path) -> dict[str, Path]:
+    """Write result.json, trajectory.parquet, trajectory.png and timing.json into out_dir.
+
+    ``timing.json`` holds wall-clock figures (run time, QP solve times); it is the only file
+    that differs between two runs of the same card and seed.
+    """
+    check_output_dir(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=".staging-", dir=out_dir))
+    try:
+        run.result.write_json(staging / RESULT_FILE)
+        run.log.write_parquet(staging / LOG_FILE)
+        plot_run(run.log, run.result, staging / PLOT_FILE)
+        solve = run.solve_times_s
+        timing = {
+            "wall_time_s": run.wall_time_s,
+            "simulated_s": run.result.duration_s,
+            "real_time_factor": run.result.duration_s / run.wall_time_s if run.wall_time_s else None,
+            "qp_solves": int(solve.size),
+            "qp_solve_median_us": float(np.median(solve) * 1e6) if solve.size else None,
+            "qp_solve_max_us": float(np.max(solve) * 1e6) if solve.size else None,
+        }
+        (staging / TIMING_FILE).write_text(json.dumps(timing, indent=2) + "\n", encoding="utf-8")
+        written = {}
+        for name in (RESULT_FILE, LOG_FILE, PLOT_FILE, TIMING_FILE):
+            os.replace(staging / name, out_dir / name)
+            written[name] = out_dir / name
+        return written
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)

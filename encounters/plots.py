@@ -1,0 +1,68 @@
+"""Plots of one run: top-down trajectories and, with the safety filter, h(t) and its bound."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from encounters.results import EncounterResult  # noqa: E402
+from encounters.trajectory_log import COLUMNS, TrajectoryLog  # noqa: E402
+
+
+def plot_run(log: TrajectoryLog, result: EncounterResult, path: Path) -> None:
+    """Write a PNG: top-down trajectories (East right, North up) beside d(t) and the CBF's h(t)."""
+    data = log.as_array()
+    col = {name: data[:, i] for i, name in enumerate(COLUMNS)}
+    fig, (ax_map, ax_d, ax_h) = plt.subplots(1, 3, figsize=(15, 5), dpi=100,
+                                             gridspec_kw={"width_ratios": [1.3, 1, 1]})
+    ax_map.plot(col["own_e"], col["own_n"], label="ownship", color="tab:blue")
+    ax_map.plot(col["int_e"], col["int_n"], label=f"intruder", color="tab:red")
+    ax_map.plot(col["own_e"][0], col["own_n"][0], "o", color="tab:blue")
+    ax_map.plot(col["int_e"][0], col["int_n"][0], "o", color="tab:red")
+    own_cpa, int_cpa = result.p_own_cpa_ned, result.p_int_cpa_ned
+    ax_map.plot([own_cpa[1], int_cpa[1]], [own_cpa[0], int_cpa[0]], "k--", lw=1,
+                label=f"CPA {result.separation_min_m:.1f} m")
+    circle = plt.Circle((own_cpa[1], own_cpa[0]), result.d_thr_m, fill=False, ls=":",
+                        color="gray", label=f"d_thr {result.d_thr_m:g} m")
+    ax_map.add_patch(circle)
+    ax_map.set_aspect("equal", adjustable="datalim")
+    ax_map.set_xlabel("East, m")
+    ax_map.set_ylabel("North, m")
+    ax_map.set_title(f"{result.card_id} run {result.run_index}: {result.policy}, {result.outcome.value}")
+    ax_map.legend(loc="best", fontsize=8)
+    ax_map.grid(True, alpha=0.3)
+
+    ax_d.plot(col["t_s"], col["d_true_m"], label="horizontal separation")
+    ax_d.axhline(result.d_thr_m, color="gray", ls=":", label="d_thr")
+    ax_d.set_xlabel("t, s")
+    ax_d.set_ylabel("m")
+    ax_d.set_ylim(0, max(4 * result.d_thr_m, 1.0))
+    ax_d2 = ax_d.twinx()
+    ax_d2.plot(col["t_s"], np.hypot(col["own_vn"], col["own_ve"]), color="tab:green", lw=1,
+               label="ownship speed")
+    ax_d2.set_ylabel("ownship speed, m/s", color="tab:green")
+    ax_d.legend(loc="upper right", fontsize=8)
+    ax_d.grid(True, alpha=0.3)
+
+    if np.isfinite(col["cbf_h"]).any():
+        ax_h.plot(col["t_s"], col["cbf_h"], label="h (safe when <= 0)")
+        ax_h.plot(col["t_s"], col["cbf_bound"], label="CBF row bound", lw=1)
+        active = col["cbf_active"] > 0.5
+        ax_h.fill_between(col["t_s"], 0, 1, where=active, transform=ax_h.get_xaxis_transform(),
+                          color="orange", alpha=0.2, label="CBF active")
+        ax_h.axhline(0.0, color="k", lw=0.5)
+        ax_h.legend(loc="best", fontsize=8)
+    else:
+        ax_h.text(0.5, 0.5, "no safety filter in this run", ha="center", va="center",
+                  transform=ax_h.transAxes)
+    ax_h.set_xlabel("t, s")
+    ax_h.set_title("CBF diagnostics")
+    ax_h.grid(True, alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)

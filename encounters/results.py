@@ -1,0 +1,110 @@
+"""The result of one encounter run: an outcome enum and the paper's per-run metrics."""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+
+class Outcome(enum.Enum):
+    """How a run ended, in order of precedence (the first that applies).
+
+    AUTOPILOT_FAULT: the autopilot failed (link lost, SITL exited, refused mode/arm, stale state).
+    ERROR: the simulation itself failed (recorded with its message; retried by batches).
+    NMAC: the intruder entered the card's NMAC cylinder.
+    LOSS_OF_SEPARATION: horizontal separation fell below the CBF's safe distance d_thr.
+    INFEASIBLE: separation held, but the safety filter's QP needed its slack at some step.
+    TIMEOUT: the run ended before the aircraft began to separate (still closing at the end).
+    CLEAR: none of the above.
+    """
+
+    CLEAR = "CLEAR"
+    LOSS_OF_SEPARATION = "LOSS_OF_SEPARATION"
+    NMAC = "NMAC"
+    INFEASIBLE = "INFEASIBLE"
+    TIMEOUT = "TIMEOUT"
+    AUTOPILOT_FAULT = "AUTOPILOT_FAULT"
+    ERROR = "ERROR"
+
+
+@dataclass(frozen=True)
+class EncounterResult:
+    """Per-run metrics (DESIGN.md section 9). Distances in m, times in s, rates in m/s.
+
+    Attributes:
+        card_id, run_index, seed, policy, perception, autopilot: what ran.
+        outcome: see :class:`Outcome`.
+        separation_min_m: least horizontal separation over the run.
+        t_cpa_s: time of that closest approach; vertical_separation_at_cpa_m there.
+        p_own_cpa_ned, p_int_cpa_ned: (3,) positions at closest approach, as lists.
+        nmac: the NMAC cylinder was entered; loss_of_separation: separation < d_thr.
+        hroc_mps: mean d_dot inside the encounter window (negative = closing), None if never in it.
+        d_thr_m, nmac_horizontal_m, nmac_vertical_m, encounter_window_m: thresholds used.
+        miss_distance_nominal_m, t_cpa_nominal_s: the nominal plan drawn for this run.
+        duration_s: simulated time.
+        cbf_active_fraction: fraction of control steps with the CBF row active (visafe).
+        qp_infeasible_steps: control steps whose QP needed slack.
+        h_max: largest CBF h over the run (None without the filter).
+        setpoint_clips: setpoints the ownship clipped to its envelope.
+        message: fault or error text ("" if none).
+    """
+
+    card_id: str
+    run_index: int
+    seed: int
+    policy: str
+    perception: str
+    autopilot: str
+    outcome: Outcome
+    separation_min_m: float
+    t_cpa_s: float
+    vertical_separation_at_cpa_m: float
+    p_own_cpa_ned: list[float]
+    p_int_cpa_ned: list[float]
+    nmac: bool
+    loss_of_separation: bool
+    hroc_mps: float | None
+    d_thr_m: float
+    nmac_horizontal_m: float
+    nmac_vertical_m: float
+    encounter_window_m: float
+    miss_distance_nominal_m: float
+    t_cpa_nominal_s: float
+    duration_s: float
+    cbf_active_fraction: float
+    qp_infeasible_steps: int
+    h_max: float | None
+    setpoint_clips: int
+    message: str = ""
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-JSON form (the outcome by name; NaN as None)."""
+        out: dict[str, Any] = {}
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, Outcome):
+                value = value.value
+            elif isinstance(value, float) and not math.isfinite(value):
+                value = None
+            out[f.name] = value
+        return out
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> EncounterResult:
+        """Inverse of :meth:`to_dict`."""
+        data = dict(data)
+        data["outcome"] = Outcome(data["outcome"])
+        return cls(**data)
+
+    def to_json(self) -> str:
+        """Deterministic JSON text (sorted keys): the same run gives the same bytes."""
+        return json.dumps(self.to_dict(), indent=2, sort_keys=True) + "\n"
+
+    def write_json(self, path: Path) -> None:
+        """Write :meth:`to_json` to path."""
+        path.write_text(self.to_json(), encoding="utf-8")

@@ -1,0 +1,89 @@
+"""The trajectory log: one row per control tick, written as a Parquet file (columnar).
+
+Schema (every column float64 unless stated; NED at the site origin; SI units, angles in rad):
+
+========================  ==========================================================
+t_s                       simulation time, s
+own_n, own_e, own_d       ownship position, m
+own_vn, own_ve, own_vd    ownship velocity, m/s
+own_roll, own_pitch,      ownship attitude (ZYX Euler), rad
+own_yaw
+int_n, int_e, int_d       intruder position, m (truth)
+int_vn, int_ve, int_vd    intruder velocity, m/s (truth)
+int_yaw                   intruder heading, rad
+d_true_m                  true horizontal separation, m
+d_dot_true_mps            true rate of horizontal separation, m/s
+est_valid                 bool: a confirmed estimate reached the controller
+est_d_m, est_theta_rad,   the estimate the controller used (NaN when est_valid is false)
+est_d_dot_mps,
+est_theta_dot_rad_s
+u_nom_v_dot, u_nom_chi_dot  nominal command [m/s^2, rad/s]
+u_safe_v_dot, u_safe_chi_dot  certified command [m/s^2, rad/s] (= nominal for policy nominal)
+cbf_h                     CBF value h (NaN without an active filter or estimate)
+cbf_bound                 the CBF row's lower bound on k a.u (NaN likewise)
+cbf_active                bool: the CBF row was active at the solution
+cbf_slack                 slack used by the QP (0 when feasible)
+cmd_vn, cmd_ve, cmd_vd    velocity setpoint sent to the autopilot, m/s
+cmd_yaw_rate              yaw-rate setpoint, rad/s
+========================  ==========================================================
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+COLUMNS: tuple[str, ...] = (
+    "t_s", "own_n", "own_e", "own_d", "own_vn", "own_ve", "own_vd",
+    "own_roll", "own_pitch", "own_yaw",
+    "int_n", "int_e", "int_d", "int_vn", "int_ve", "int_vd", "int_yaw",
+    "d_true_m", "d_dot_true_mps",
+    "est_valid", "est_d_m", "est_theta_rad", "est_d_dot_mps", "est_theta_dot_rad_s",
+    "u_nom_v_dot", "u_nom_chi_dot", "u_safe_v_dot", "u_safe_chi_dot",
+    "cbf_h", "cbf_bound", "cbf_active", "cbf_slack",
+    "cmd_vn", "cmd_ve", "cmd_vd", "cmd_yaw_rate",
+)
+BOOL_COLUMNS = frozenset({"est_valid", "cbf_active"})
+
+
+class TrajectoryLog:
+    """Row buffer of the log; ``append`` takes the values in :data:`COLUMNS` order."""
+
+    def __init__(self) -> None:
+        self._rows: list[tuple[float, ...]] = []
+
+    def append(self, row: tuple[float, ...]) -> None:
+        """Add one row (len(COLUMNS) values)."""
+        self._rows.append(row)
+
+    def __len__(self) -> int:
+        return len(self._rows)
+
+    def as_array(self) -> np.ndarray:
+        """(n_rows, len(COLUMNS)) float64 array of the rows."""
+        if not self._rows:
+            return np.zeros((0, len(COLUMNS)))
+        return np.asarray(self._rows, dtype=float)
+
+    def column(self, name: str) -> np.ndarray:
+        """(n_rows,) one column."""
+        return self.as_array()[:, COLUMNS.index(name)]
+
+    def write_parquet(self, path: Path) -> None:
+        """Write the log as Parquet (no timestamps or host data: same run, same bytes)."""
+        data = self.as_array()
+        arrays = []
+        for i, name in enumerate(COLUMNS):
+            col = data[:, i]
+            arrays.append(pa.array(col.astype(bool) if name in BOOL_COLUMNS else col))
+        table = pa.Table.from_arrays(arrays, names=list(COLUMNS))
+        pq.write_table(table, path, compression="zstd")
+
+
+def read_parquet(path: Path) -> dict[str, np.ndarray]:
+    """Read a trajectory log back as column name -> (n_rows,) array."""
+    table = pq.read_table(path)
+    return {name: table.column(name).to_numpy() for name in table.column_names}
