@@ -164,7 +164,7 @@ class CBFCard:
     n: float = _f(0.3, 0.0, 5.0, lo_open=True)
     lam: float = _f(0.2, 0.0, 100.0, lo_open=True, doc="lambda")
     d_thr_m: float = _f(30.0, 0.0, 1000.0, lo_open=True)
-    slack_weight: float = _f(1.0e6, 1.0, 1.0e12)
+    slack_weight: float = _f(1.0e4, 0.0, 1.0e12, lo_open=True, doc="linear weight of the CBF slack")
 
 
 @dataclass(frozen=True)

@@ -27,6 +27,8 @@ def check_output_dir(out_dir: Path) -> None:
         (p for p in out_dir.parents if p.exists()), Path("."))
     if out_dir.exists() and not out_dir.is_dir():
         raise OutputError(f"--out {out_dir}: exists and is not a directory")
+    if not target.is_dir():
+        raise OutputError(f"--out {out_dir}: {target} is not a directory, so it cannot be created")
     if not os.access(target, os.W_OK | os.X_OK):
         raise OutputError(f"--out {out_dir}: {target} is not writable")
 

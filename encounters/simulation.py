@@ -213,7 +213,7 @@ def run_encounter(
                     u_safe = np.asarray(certified.u_safe, dtype=float)
                     if estimates:
                         h, bound = float(np.max(certified.h)), float(np.max(certified.cbf_bound))
-                        slack = float(certified.slack)
+                        slack = float(np.max(certified.slack)) if np.size(certified.slack) else 0.0
                         h_max = max(h_max, h)
                         solve_times.append(float(certified.solve_time_s))
                     active = bool(certified.active)
