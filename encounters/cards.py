@@ -152,7 +152,7 @@ class ControllerCard:
     chi_dot_max_deg_s: float = _f(45.0, 0.0, 180.0, lo_open=True)
     v_max_mps: float = _f(10.15, 0.0, 40.0, lo_open=True)
     v_min_mps: float = _f(1.0, 0.0, 40.0)
-    setpoint_basis: str = _choice("odometry", SETPOINT_BASES)
+    setpoint_basis: str = _choice("command", SETPOINT_BASES, doc="see visafe.control.setpoint")
 
 
 @dataclass(frozen=True)
