@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import math
 import time
-from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -23,7 +22,7 @@ from encounters.cards import TICK_HZ, Card
 from encounters.errors import VisafeSimError
 from encounters.geometry import InitialConditions, initial_conditions
 from encounters.metrics import SeparationMetrics
-from encounters.perception.truth import TruthPerception
+from encounters.perception.pipeline import build_pipeline
 from encounters.results import EncounterResult, Outcome
 from encounters.seeding import RunSeeds, randomise, run_seeds
 from encounters.trajectory_log import TrajectoryLog
@@ -159,11 +158,7 @@ def run_encounter(
     intruder_altitude_m = float(-ic.p_int_ned[2])
     intruder.command_course(ic.chi_int_rad, flown.intruder.speed_mps, intruder_altitude_m)
     window_m = flown.thresholds.encounter_window_m or intruder.dimensions.reliable_detection_range_m
-    max_range_m = flown.perception.max_range_m or intruder.dimensions.reliable_detection_range_m
-    if flown.perception.mode != "truth":
-        raise PolicyUnavailable(f"perception mode {flown.perception.mode!r} is not available yet; "
-                                "allowed now: truth")
-    perception = TruthPerception(max_range_m)
+    perception = build_pipeline(flown, intruder.dimensions, seeds.perception, latency_ticks)
 
     nominal = NominalController(
         ic.chi_own_rad, flown.ownship.speed_mps, limits,
@@ -177,8 +172,6 @@ def run_encounter(
     metrics = SeparationMetrics(flown.thresholds.nmac_horizontal_m,
                                 flown.thresholds.nmac_vertical_m, window_m)
     log = TrajectoryLog()
-    pending: deque[tuple[int, list[IntruderEstimate]]] = deque()
-    delivered: list[IntruderEstimate] = []
     estimates: list[IntruderEstimate] = []
     solve_times: list[float] = []
     active_steps = control_steps = infeasible_steps = clips = 0
@@ -197,12 +190,9 @@ def run_encounter(
         for tick in range(0, end_tick, tick_step):
             t = tick / TICK_HZ
             if tick % perception_p == 0:
-                sample = perception.estimates(_own_state(own), [int_state], t)
-                pending.append((tick + latency_ticks, sample))
-            while pending and pending[0][0] <= tick:
-                delivered = pending.popleft()[1]
+                perception.sense(tick, t, _own_state(own), [int_state])
             if tick % fusion_p == 0:
-                estimates = [e for e in delivered if e.confirmed]
+                estimates = perception.estimates(tick, t, _odometry(own))
             if tick % control_p == 0:
                 odo = _odometry(own)
                 u_nom = nominal.command(odo)
