@@ -116,6 +116,14 @@ def _own_state(o: OwnshipOdometry) -> AircraftState:
     return AircraftState(o.time_s, o.p_ned, o.v_ned, o.euler_rad, o.omega_body)
 
 
+def _event_ticks(end_tick: int, periods: tuple[int, ...]) -> list[int]:
+    """Every tick in [0, end_tick) at which at least one of the rates has an event, sorted."""
+    ticks: set[int] = set()
+    for period in periods:
+        ticks.update(range(0, end_tick, period))
+    return sorted(ticks)
+
+
 def run_encounter(
     card: Card,
     policy: str = "nominal",
@@ -147,7 +155,6 @@ def run_encounter(
     fusion_p = flown.period_ticks(rates.fusion_hz)
     perception_p = flown.period_ticks(rates.perception_hz)
     latency_ticks = round(rates.perception_latency_s * TICK_HZ)
-    tick_step = math.gcd(physics_p, control_p, fusion_p, perception_p)
     end_tick = round(ic.duration_s * TICK_HZ)
     end_tick -= end_tick % physics_p
 
@@ -187,7 +194,7 @@ def run_encounter(
         own = ownship.odometry()
         int_state = intruder.state()
         metrics.update(0.0, own.p_ned, own.v_ned, int_state.p_ned, int_state.v_ned)
-        for tick in range(0, end_tick, tick_step):
+        for tick in _event_ticks(end_tick, (perception_p, fusion_p, control_p, physics_p)):
             t = tick / TICK_HZ
             if tick % perception_p == 0:
                 perception.sense(tick, t, _own_state(own), [int_state])
