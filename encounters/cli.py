@@ -13,6 +13,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from aircraft.base import AircraftError
+from encounters import batch, checks, rehearsal, report
 from encounters.errors import VisafeSimError
 
 EXIT_USAGE = 2
@@ -47,6 +48,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--run-index", type=int, default=0, help="run index within the seed (spawn key)")
     run.add_argument("--policy", choices=("nominal", "visafe"), default="visafe")
     run.add_argument("--out", type=Path, help="output directory (default: out/<card>-<policy>-s<seed>)")
+    for module in (batch, report, rehearsal, checks, _detector_training):  # issues 10, 6
+        module.add_parser(sub)
     return parser
 
 
@@ -104,7 +107,15 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
-COMMANDS = {"cards": cmd_cards, "run": cmd_run}
+COMMANDS = {"cards": cmd_cards, "run": cmd_run, "batch": batch.cmd_batch,
+            "report": report.cmd_report, "rehearse": rehearsal.cmd_rehearse,
+            "check": checks.cmd_check}
+
+# Detector training and evaluation (issue 6); the module loads torch and VTK only when run.
+from encounters import detector_training as _detector_training  # noqa: E402
+
+COMMANDS.update({"train-detector": _detector_training.cmd_train_detector,
+                 "eval-detector": _detector_training.cmd_eval_detector})
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -1,0 +1,123 @@
+"""visafe-sim check: [expect] criteria, exit codes and JUnit XML (with the run_double)."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import xml.etree.ElementTree as ET
+
+import pytest
+
+from encounters import checks
+from encounters.cards import ExpectCard, load_card
+from encounters.checks import evaluate_expect, junit_xml, run_checks
+from encounters.errors import VisafeSimError
+from encounters.results import Outcome
+from tests.unit.encounters.run_double import RUN_FUNCTION, fake_run_encounter
+
+
+def _results(n=5, policy="visafe", card="E1-above"):
+    c = load_card(card)
+    return [fake_run_encounter(c, policy, i, c.seed).result for i in range(n)]
+
+
+def _by_name(criteria):
+    return {c.name: c for c in criteria}
+
+
+def test_each_criterion_passes_and_fails_on_its_limit():
+    results = _results(8)
+    worst = min(r.separation_min_m for r in results)
+    nmac = sum(r.nmac for r in results)
+    viol = sum(r.loss_of_separation for r in results)
+    hroc = sum(r.hroc_mps for r in results) / len(results)
+    ok = _by_name(evaluate_expect(ExpectCard(min_separation_m=worst, p_nmac_max=nmac / 8,
+                                             max_violations=viol, hroc_min_mps=hroc - 1e-9),
+                                  results))
+    assert all(c.passed for c in ok.values()), ok
+    assert ok["min_separation_m"].value == pytest.approx(worst)
+    bad = _by_name(evaluate_expect(ExpectCard(min_separation_m=worst + 0.01,
+                                              p_nmac_max=(nmac - 1) / 8,
+                                              max_violations=viol - 1,
+                                              hroc_min_mps=hroc + 0.01), results))
+    assert not any(c.passed for n, c in bad.items() if n != "runs completed")
+    assert bad["runs completed"].passed
+    assert "95 % CI" in bad["p_nmac_max"].detail
+
+
+def test_unset_criteria_are_not_checked_and_errors_or_faults_fail_the_runs_case():
+    results = _results(3)
+    (only,) = evaluate_expect(ExpectCard(), results)
+    assert only.name == "runs completed" and only.passed
+    (err,) = evaluate_expect(ExpectCard(), results, errors=["RuntimeError: x"])
+    assert not err.passed and "RuntimeError" in err.detail
+    fault = dataclasses.replace(results[0], outcome=Outcome.AUTOPILOT_FAULT, message="link lost")
+    (f,) = evaluate_expect(ExpectCard(), [fault, *results[1:]])
+    assert not f.passed and "link lost" in f.detail
+    (none,) = evaluate_expect(ExpectCard(), [])
+    assert not none.passed
+
+
+def test_hroc_passes_when_nothing_entered_the_window():
+    results = [dataclasses.replace(r, hroc_mps=None) for r in _results(2)]
+    crit = _by_name(evaluate_expect(ExpectCard(hroc_min_mps=-5.0), results))["hroc_min_mps"]
+    assert crit.passed and crit.value is None
+
+
+def test_run_checks_and_junit(tmp_path):
+    results = run_checks(["E1-above", "E4"], runs=4, workers=0, run_fn=RUN_FUNCTION,
+                         overrides=["expect.max_violations=0"])
+    assert [c.card_id for c in results] == ["E1-above", "E4"]
+    assert all(c.runs == 4 and c.policy == "visafe" for c in results)
+    assert not all(c.passed for c in results)  # the double's ViSafe runs violate
+    tree = junit_xml(results)
+    path = tmp_path / "junit.xml"
+    tree.write(path, encoding="utf-8", xml_declaration=True)
+    root = ET.parse(path).getroot()
+    assert root.tag == "testsuites"
+    suites = root.findall("testsuite")
+    assert [s.get("name") for s in suites] == ["E1-above", "E4"]
+    n_fail = sum(not c.passed for ch in results for c in ch.criteria)
+    assert int(root.get("failures")) == n_fail == len(root.findall(".//failure"))
+    assert int(root.get("tests")) == len(root.findall(".//testcase"))
+    cases = root.findall(".//testcase[@name='max_violations: violations <= 0']")
+    assert len(cases) == 2
+    for check, case in zip(results, cases, strict=True):
+        crit = next(c for c in check.criteria if c.name == "max_violations")
+        assert (case.find("failure") is None) == crit.passed
+
+
+def _parser():
+    parser = argparse.ArgumentParser()
+    checks.add_parser(parser.add_subparsers(dest="command"))
+    return parser
+
+
+def test_cmd_check_exit_codes_and_junit_file(tmp_path, capsys):
+    base = ["check", "E4", "--runs", "3", "--workers", "0", "--run-function", RUN_FUNCTION,
+            "--no-progress"]
+    junit = tmp_path / "out.xml"
+    args = _parser().parse_args([*base, "--set", "expect.min_separation_m=10",
+                                 "--junit", str(junit)])
+    assert checks.cmd_check(args) == 0
+    assert "FAILED" not in capsys.readouterr().out
+    assert ET.parse(junit).getroot().get("failures") == "0"
+    args = _parser().parse_args([*base, "--set", "expect.min_separation_m=500"])
+    assert checks.cmd_check(args) == 1
+    out = capsys.readouterr().out
+    assert "FAIL  separation min >= 500 m" in out and "1 FAILED" in out
+    with pytest.raises(VisafeSimError, match="does not exist"):
+        checks.cmd_check(_parser().parse_args([*base, "--junit", str(tmp_path / "no" / "x")]))
+    with pytest.raises(VisafeSimError, match="expect.p_nmac_max"):
+        checks.cmd_check(_parser().parse_args([*base, "--set", "expect.p_nmac_max=2"]))
+
+
+def test_check_is_wired_into_visafe_sim(tmp_path, capsys):
+    from encounters.cli import main
+
+    base = ["check", "E4", "--runs", "2", "--workers", "0", "--run-function", RUN_FUNCTION,
+            "--no-progress"]
+    assert main([*base, "--set", "expect.min_separation_m=500"]) == 1
+    assert main([*base, "--set", "expect.min_separation_m=1"]) == 0
+    assert main(["check", "E9"]) == 2
+    assert "unknown card id" in capsys.readouterr().err

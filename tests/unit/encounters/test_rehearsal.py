@@ -1,0 +1,87 @@
+"""Field cards and visafe-sim rehearse (with the run_double as the per-run function)."""
+
+from __future__ import annotations
+
+import argparse
+
+import pytest
+
+from encounters import rehearsal
+from encounters.cards import load_card
+from encounters.errors import CardError
+from encounters.rehearsal import (
+    closure_rate_mps,
+    field_card_ids,
+    reaction_profile,
+    rehearse,
+    resolve_field_card,
+)
+from tests.unit.encounters.run_double import RUN_FUNCTION
+
+
+def test_the_paper_flight_tests_ship_as_field_cards_at_their_sites():
+    assert field_card_ids() == ["E1", "E2", "E3", "E4", "E5"]
+    cards = {i: load_card(resolve_field_card(i)) for i in field_card_ids()}
+    for cid, card in cards.items():
+        assert card.id == f"{cid}-field"
+        assert card.expect.policy == "visafe" and card.expect.min_separation_m is not None
+        tol = dict(card.randomise)
+        assert {"intruder.time_to_cpa_s", "intruder.miss_distance_m"} <= set(tol)
+        # the nominal plan violates across the whole position tolerance
+        assert tol["intruder.miss_distance_m"].high < card.cbf.d_thr_m
+    assert cards["E5"].site.lat_deg == pytest.approx(39.078, abs=0.01)  # Leesburg, VA
+    assert cards["E5"].site.lon_deg == pytest.approx(-77.558, abs=0.01)
+    for cid in ("E1", "E2", "E3", "E4"):  # Nardo Airfield, 40-35-00.2420N 79-53-59.1890W
+        assert cards[cid].site.lat_deg == pytest.approx(40 + 35 / 60 + 0.242 / 3600, abs=1e-6)
+        assert cards[cid].site.lon_deg == pytest.approx(-(79 + 53 / 60 + 59.189 / 3600), abs=1e-6)
+    assert [round(closure_rate_mps(cards[c]), 2) for c in ("E1", "E2", "E3", "E4", "E5")] == \
+        [20.0, 5.0, 11.18, 40.0, 20.0]
+
+
+def test_field_card_names_resolve(tmp_path):
+    assert resolve_field_card("e1").endswith("E1.toml")
+    assert resolve_field_card("E4-field").endswith("E4.toml")
+    with pytest.raises(CardError, match="shipped field cards: E1, E2"):
+        resolve_field_card("E9")
+
+
+def test_reaction_time_matches_the_paper():
+    e1 = load_card(resolve_field_card("E1"))
+    e4 = load_card(resolve_field_card("E4"))
+    p1, p4 = reaction_profile(e1, 20), reaction_profile(e4, 20)
+    assert p1.d_max_m == pytest.approx(287.0, abs=0.5)
+    assert p4.d_max_m == pytest.approx(525.0, abs=0.6)
+    assert p1.plan_available_s == pytest.approx(14.35, abs=0.02)
+    assert p4.plan_available_s == pytest.approx(13.12, abs=0.03)
+    assert p1.available_s[0] <= p1.plan_available_s <= p1.available_s[2]
+    assert p1.needed_s == pytest.approx(p1.track_s + p1.response_s + p1.manoeuvre_s)
+    assert p1.needed_s < p1.available_s[0] and not p1.warnings
+
+
+def test_warning_when_the_reaction_time_is_shorter_than_the_avoidance_needs():
+    card = load_card(resolve_field_card("E1"),
+                     ["cbf.d_thr_m=400", "thresholds.nmac_horizontal_m=400"])
+    p = reaction_profile(card, 5)
+    assert p.manoeuvre_s > p.available_s[0]
+    assert p.warnings and p.warnings[0].startswith("WARNING")
+
+
+def test_rehearse_prints_go_no_go_and_writes_the_report(tmp_path):
+    r = rehearse("E1", tmp_path / "go", runs=6, workers=0, run_fn=RUN_FUNCTION, progress=False)
+    assert r.go and "decision: GO" in r.text and "14.3" in r.text
+    assert r.report.exists() and "Rehearsal" in r.report.read_text()
+    assert (tmp_path / "go" / "rehearsal.txt").read_text().startswith("rehearsal of E1-field")
+    nogo = rehearse("E1", tmp_path / "nogo", runs=6, workers=0, run_fn=RUN_FUNCTION,
+                    overrides=("expect.min_separation_m=90",), progress=False, write=False)
+    assert not nogo.go and "NO-GO  separation min >= 90 m" in nogo.text
+
+
+def test_cmd_rehearse_exit_code(tmp_path, capsys):
+    parser = argparse.ArgumentParser()
+    rehearsal.add_parser(parser.add_subparsers(dest="command"))
+    args = parser.parse_args(["rehearse", "E4", "--runs", "3", "--workers", "0", "--out",
+                              str(tmp_path), "--run-function", RUN_FUNCTION, "--no-progress",
+                              "--set", "expect.min_separation_m=90"])
+    assert rehearsal.cmd_rehearse(args) == 1
+    out = capsys.readouterr().out
+    assert "NO-GO  separation min >= 90 m" in out and "decision: NO-GO" in out
