@@ -11,8 +11,14 @@ from visafe.control import ActuationLimits, ControlError, SetpointConverter
 from visafe.types import Odometry
 
 
-def odo(v: float, chi: float, yaw: float | None = None, pitch: float = 0.0, roll: float = 0.0,
-        z: float = -30.0) -> Odometry:
+def odo(
+    v: float,
+    chi: float,
+    yaw: float | None = None,
+    pitch: float = 0.0,
+    roll: float = 0.0,
+    z: float = -30.0,
+) -> Odometry:
     return Odometry(
         time_s=0.0,
         p_ned=np.array([0.0, 0.0, z]),
@@ -98,3 +104,46 @@ def test_bad_input():
         SetpointConverter(0.0)
     with pytest.raises(ControlError, match="u_safe"):
         SetpointConverter(0.02).convert(np.array([np.nan, 0.0]), odo(1.0, 0.0))
+
+
+def test_lead_basis_steps_over_the_response_time():
+    conv = SetpointConverter(0.02, basis="lead", tau_v_s=1.5, tau_chi_s=0.8)
+    sp = conv.convert(np.array([-1.0, 0.1]), odo(8.0, 0.3))
+    assert sp.v_cmd_mps == pytest.approx(8.0 - 1.5)
+    assert sp.chi_cmd_rad == pytest.approx(0.3 + 0.08)
+    # measured basis: the previous command does not accumulate
+    assert conv.convert(np.array([-1.0, 0.1]), odo(8.0, 0.3)).v_cmd_mps == pytest.approx(6.5)
+    # first-order velocity loop v_dot = (v_cmd - v) / tau: achieved rate = u1
+    assert (sp.v_cmd_mps - 8.0) / 1.5 == pytest.approx(-1.0)
+    with pytest.raises(ControlError, match="tau_v_s"):
+        SetpointConverter(0.02, basis="lead", tau_v_s=-1.0)
+
+
+@pytest.mark.parametrize(
+    ("name", "ramp_s"), [("p2_turn_20dps.csv", 4.5), ("p3_turn_45dps.csv", 2.0)]
+)
+def test_body_z_factor_against_arducopter_sitl(arducopter_reference_dir, name, ramp_s):
+    """Real ArduCopter SITL turns: the heading advances at r cos(phi)/cos(theta) for the
+    commanded yaw rate r (second half of the ramp), which the compensation inverts."""
+    d = np.genfromtxt(arducopter_reference_dir / name, delimiter=",", names=True)
+    t = d["t_s"]
+    sel = (t > 0.5 * ramp_s) & (t < ramp_s)
+    yaw_rate = np.gradient(d["yaw"], t)[sel].mean()  # deg/s
+    roll, pitch = np.radians(d["roll"][sel]), np.radians(d["pitch"][sel])
+    cmd = d["cmd_yaw_rate"][sel]
+    predicted = (cmd * np.cos(roll) / np.cos(pitch)).mean()
+    assert yaw_rate == pytest.approx(predicted, rel=0.03)
+    assert abs(yaw_rate - cmd.mean()) > 0.05 * cmd.mean()  # uncompensated: > 5 % off
+    # the converter's command for the wanted heading rate cmd gives back cmd
+    conv = SetpointConverter(0.02, k_yaw_per_s=0.0)
+    i = int(np.flatnonzero(sel)[len(np.flatnonzero(sel)) // 2])
+    o = Odometry(
+        time_s=0.0,
+        p_ned=np.zeros(3),
+        v_ned=np.array([d["vn"][i], d["ve"][i], 0.0]),
+        euler_rad=np.radians([d["roll"][i], d["pitch"][i], d["yaw"][i]]),
+        omega_body=np.zeros(3),
+    )
+    want = math.radians(cmd.mean())
+    r = conv.convert(np.array([0.0, want]), o).yaw_rate_rad_s
+    assert r * math.cos(o.euler_rad[0]) / math.cos(o.euler_rad[1]) == pytest.approx(want)
