@@ -29,7 +29,7 @@ TICK_HZ = 600
 GEOMETRIES = ("head-on", "overtake", "crossing")
 HORIZONS = ("above", "below")
 PERCEPTION_MODES = ("truth", "surrogate", "rendered")
-SETPOINT_BASES = ("odometry", "command")
+SETPOINT_BASES = ("odometry", "command", "lead")
 INTRUDER_PLATFORMS = ("multirotor", "vtol")
 OWNSHIP_PLATFORMS = ("x6",)
 DISTRIBUTIONS = ("uniform", "normal")
@@ -164,7 +164,7 @@ class CBFCard:
     n: float = _f(0.3, 0.0, 5.0, lo_open=True)
     lam: float = _f(0.2, 0.0, 100.0, lo_open=True, doc="lambda")
     d_thr_m: float = _f(30.0, 0.0, 1000.0, lo_open=True)
-    slack_weight: float = _f(1.0e4, 0.0, 1.0e12, lo_open=True, doc="linear weight of the CBF slack")
+    slack_weight: float = _f(1.0e6, 0.0, 1.0e12, lo_open=True, doc="linear weight of the CBF slack")
 
 
 @dataclass(frozen=True)
