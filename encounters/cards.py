@@ -199,6 +199,7 @@ class ExpectCard:
     p_nmac_max: float | None = _f(None, 0.0, 1.0)  # type: ignore[arg-type]
     max_violations: int | None = field(default=None, metadata={"lo": 0})
     hroc_min_mps: float | None = _f(None)  # type: ignore[arg-type]
+    min_vertical_separation_m: float | None = _f(None, 0.0, None)  # type: ignore[arg-type]
     policy: str = _choice("visafe", ("nominal", "visafe"))
 
 

@@ -139,6 +139,17 @@ def evaluate_expect(expect: ExpectCard, results: Sequence[EncounterResult],
         else:
             out.append(CriterionResult("hroc_min_mps", f"mean HROC >= {limit:g} m/s", None,
                                        n > 0, "no run entered the encounter window"))
+    if expect.min_vertical_separation_m is not None:
+        limit = expect.min_vertical_separation_m
+        if n:
+            worst = min(results, key=lambda r: r.vertical_separation_at_cpa_m)
+            value_v: float | None = worst.vertical_separation_at_cpa_m
+            text = f"worst run {worst.run_index}: {value_v:.2f} m at the closest approach"
+        else:
+            value_v, text = None, "no runs"
+        out.append(CriterionResult("min_vertical_separation_m",
+                                   f"vertical separation at CPA >= {limit:g} m", value_v,
+                                   value_v is not None and value_v >= limit, text))
     return tuple(out)
 
 

@@ -121,3 +121,26 @@ def test_check_is_wired_into_visafe_sim(tmp_path, capsys):
     assert main([*base, "--set", "expect.min_separation_m=1"]) == 0
     assert main(["check", "E9"]) == 2
     assert "unknown card id" in capsys.readouterr().err
+
+
+def test_min_vertical_separation_criterion() -> None:
+    import dataclasses
+
+    from encounters.cards import ExpectCard
+    from encounters.checks import evaluate_expect
+    from encounters.results import EncounterResult, Outcome
+
+    base = EncounterResult(
+        card_id="c", run_index=0, seed=1, policy="visafe", perception="truth", autopilot="x",
+        outcome=Outcome.CLEAR, separation_min_m=40.0, t_cpa_s=20.0,
+        vertical_separation_at_cpa_m=9.0, p_own_cpa_ned=[0, 0, 0], p_int_cpa_ned=[0, 0, 0],
+        nmac=False, loss_of_separation=False, hroc_mps=-10.0, d_thr_m=30.0,
+        nmac_horizontal_m=30.0, nmac_vertical_m=30.0, encounter_window_m=287.0,
+        miss_distance_nominal_m=20.0, t_cpa_nominal_s=20.0, duration_s=30.0,
+        cbf_active_fraction=0.5, qp_infeasible_steps=0, h_max=0.0, setpoint_clips=0)
+    results = [base, dataclasses.replace(base, run_index=1, vertical_separation_at_cpa_m=4.0)]
+    crit = {c.name: c for c in evaluate_expect(ExpectCard(min_vertical_separation_m=5.0), results)}
+    assert not crit["min_vertical_separation_m"].passed
+    assert crit["min_vertical_separation_m"].value == 4.0
+    crit = {c.name: c for c in evaluate_expect(ExpectCard(min_vertical_separation_m=3.0), results)}
+    assert crit["min_vertical_separation_m"].passed
