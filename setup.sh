@@ -1,10 +1,17 @@
 #!/usr/bin/env bash
 # Install the project (and, with --test, its test tools) into the current Python.
 # The torch build is pinned in constraints.txt (this machine's on-disk 2.13.0 CPU build).
-# System libraries the offscreen renderer needs are installed with apt-get when missing
-# and when this runs as root (on other machines, install them with your package manager).
+# The offscreen renderer needs EGL and Mesa (Debian: libegl1 libegl-mesa0 libgl1-mesa-dri);
+# they are installed with apt-get when missing and this runs as root, else named.
 set -euo pipefail
 cd "$(dirname "$0")"
 extras=""
 if [[ "${1:-}" == "--test" ]]; then extras="[test]"; fi
+if ! ldconfig -p 2>/dev/null | grep -q 'libEGL.so.1'; then
+  if [[ $(id -u) -eq 0 ]] && command -v apt-get >/dev/null; then
+    apt-get update -qq && apt-get install -y -qq libegl1 libegl-mesa0 libgl1-mesa-dri >/dev/null
+  else
+    echo "setup.sh: libEGL.so.1 not found: install EGL + Mesa (e.g. libegl1 libegl-mesa0 libgl1-mesa-dri) for the renderer" >&2
+  fi
+fi
 python3 -m pip install --quiet --disable-pip-version-check -c constraints.txt -e ".${extras}"
