@@ -126,11 +126,19 @@ class RatesCard:
 
 @dataclass(frozen=True)
 class PerceptionCard:
-    """Perception mode and the active cameras of the six-camera rig."""
+    """Perception mode and the active cameras of the six-camera rig.
+
+    The rig is tilted up by ``camera_pitch_deg`` because the hexarotor cruises nose-down: at
+    10 m/s ArduCopter holds about 29.6 deg of pitch (shared/reference), which would put the
+    horizon above a level camera's 24 deg half field of view. 25 deg leaves the optical axis
+    about 5 deg below the horizon in cruise and keeps the horizon in view from hover to
+    top speed.
+    """
 
     mode: str = _choice("truth", PERCEPTION_MODES)
     cameras: tuple[int, ...] = field(default=(2, 3), metadata={"lo": 0, "hi": 5})
     max_range_m: float = _f(0.0, 0.0, 20000.0, doc="truth mode's range; 0 = d_max = 163.2 l")
+    camera_pitch_deg: float = _f(25.0, -90.0, 90.0, doc="rig tilt up from the body x axis")
 
 
 @dataclass(frozen=True)

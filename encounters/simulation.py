@@ -33,6 +33,7 @@ from visafe.types import IntruderEstimate, Odometry
 POLICIES = ("nominal", "visafe")
 
 OwnshipFactory = Callable[[Card, RunSeeds], Ownship]
+FrameObserver = Callable[[float, AircraftState, list[AircraftState]], None]
 
 
 class PolicyUnavailable(VisafeSimError):
@@ -130,6 +131,7 @@ def run_encounter(
     run_index: int = 0,
     seed: int | None = None,
     ownship_factory: OwnshipFactory | None = None,
+    on_frame: FrameObserver | None = None,
 ) -> EncounterRun:
     """Fly one encounter of ``card`` (randomised with run ``run_index`` of ``seed``).
 
@@ -139,6 +141,8 @@ def run_encounter(
         run_index: index of the run within the card's batch (the SeedSequence spawn key).
         seed: the card seed to use (default: ``card.seed``).
         ownship_factory: builds the autopilot (default: the embedded model).
+        on_frame: called at every perception tick with (time_s, ownship truth, intruder
+            truths), e.g. to record the states a video is rendered from.
     """
     if policy not in POLICIES:
         raise VisafeSimError(f"unknown policy {policy!r}; allowed: {', '.join(POLICIES)}")
@@ -197,7 +201,10 @@ def run_encounter(
         for tick in _event_ticks(end_tick, (perception_p, fusion_p, control_p, physics_p)):
             t = tick / TICK_HZ
             if tick % perception_p == 0:
-                perception.sense(tick, t, _own_state(own), [int_state])
+                own_truth = _own_state(own)
+                perception.sense(tick, t, own_truth, [int_state])
+                if on_frame is not None:
+                    on_frame(t, own_truth, [int_state])
             if tick % fusion_p == 0:
                 estimates = perception.estimates(tick, t, _odometry(own))
             if tick % control_p == 0:

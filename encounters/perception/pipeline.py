@@ -24,8 +24,8 @@ from encounters.perception.surrogate import (
     IntruderTruth,
     SurrogatePerception,
     load_surrogate_model,
-    paper_camera_rig,
 )
+from encounters.perception.rig import camera_models
 from encounters.perception.truth import TruthPerception
 from visafe.fusion import MultiViewTracker
 from visafe.types import ImageTrack, IntruderEstimate, Odometry
@@ -84,7 +84,7 @@ class SurrogatePipeline:
 
     def __init__(self, card: Card, frontal_diagonal_m: float, rng, latency_ticks: int) -> None:  # noqa: ANN001
         model = load_surrogate_model()
-        rig = paper_camera_rig()
+        rig = camera_models(card)
         cameras = [rig[c] for c in card.perception.cameras]
         self._sensor = SurrogatePerception(rig, model, weather=card.environment.weather,
                                            active_camera_ids=card.perception.cameras,

@@ -1,0 +1,30 @@
+"""The card's camera rig, one definition for every perception mode.
+
+The rig geometry is the renderer's (:class:`renderer.rig.CameraRig`: six IMX264 cameras,
+1224 x 1024, f = 1142.4 px, 220 deg together, DESIGN.md section 7) with the card's active
+cameras, rate and tilt; the onboard stack gets the same cameras as
+:class:`visafe.types.CameraModel`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+from encounters.cards import Card
+from renderer.rig import CameraRig
+from visafe.types import CameraModel
+
+
+def card_camera_rig(card: Card) -> CameraRig:
+    """The renderer's rig for the card: active cameras, perception rate, tilt."""
+    return CameraRig(
+        pitch_rad=math.radians(card.perception.camera_pitch_deg),
+        active_cameras=tuple(card.perception.cameras),
+        rate_hz=float(card.rates.perception_hz),
+    )
+
+
+def camera_models(card: Card) -> tuple[CameraModel, ...]:
+    """Every camera of the card's rig as the onboard stack sees it (ids 0..5)."""
+    return tuple(CameraModel(**dataclasses.asdict(c)) for c in card_camera_rig(card).cameras())
