@@ -12,13 +12,15 @@ from pathlib import Path
 import numpy as np
 
 from encounters.errors import OutputError
-from encounters.plots import plot_run
+from encounters.plots import plot_estimate, plot_run
 from encounters.simulation import EncounterRun
 
 RESULT_FILE = "result.json"
 LOG_FILE = "trajectory.parquet"
 PLOT_FILE = "trajectory.png"
 TIMING_FILE = "timing.json"
+ESTIMATE_PLOT_FILE = "estimate.png"
+VIDEO_FILE = "cameras.mp4"
 
 
 def check_output_dir(out_dir: Path) -> None:
@@ -34,7 +36,8 @@ def check_output_dir(out_dir: Path) -> None:
 
 
 def write_run_outputs(run: EncounterRun, out_dir: Path) -> dict[str, Path]:
-    """Write result.json, trajectory.parquet, trajectory.png and timing.json into out_dir.
+    """Write result.json, trajectory.parquet, trajectory.png and timing.json into out_dir;
+    with fused perception also estimate.png, and with rendered perception cameras.mp4.
 
     ``timing.json`` holds wall-clock figures (run time, QP solve times); it is the only file
     that differs between two runs of the same card and seed.
@@ -56,8 +59,17 @@ def write_run_outputs(run: EncounterRun, out_dir: Path) -> dict[str, Path]:
             "qp_solve_max_us": float(np.max(solve) * 1e6) if solve.size else None,
         }
         (staging / TIMING_FILE).write_text(json.dumps(timing, indent=2) + "\n", encoding="utf-8")
+        names = [RESULT_FILE, LOG_FILE, PLOT_FILE, TIMING_FILE]
+        if run.result.perception != "truth":
+            plot_estimate(run.log, run.result, staging / ESTIMATE_PLOT_FILE)
+            names.append(ESTIMATE_PLOT_FILE)
+        if run.result.perception == "rendered":
+            from encounters.perception.rendered import write_rendered_video
+
+            write_rendered_video(run.perception, run.card, staging / VIDEO_FILE)
+            names.append(VIDEO_FILE)
         written = {}
-        for name in (RESULT_FILE, LOG_FILE, PLOT_FILE, TIMING_FILE):
+        for name in names:
             os.replace(staging / name, out_dir / name)
             written[name] = out_dir / name
         return written

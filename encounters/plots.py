@@ -66,3 +66,29 @@ def plot_run(log: TrajectoryLog, result: EncounterResult, path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
+
+
+def plot_estimate(log: TrajectoryLog, result: EncounterResult, path: Path) -> None:
+    """Write a PNG of the fused estimate against the truth: d, theta and d_dot over time."""
+    data = log.as_array()
+    col = {name: data[:, i] for i, name in enumerate(COLUMNS)}
+    t = col["t_s"]
+    theta_true = np.degrees(np.arctan2(col["int_e"] - col["own_e"], col["int_n"] - col["own_n"]))
+    fig, axes = plt.subplots(3, 1, figsize=(9, 8), dpi=100, sharex=True)
+    pairs = [
+        (col["d_true_m"], col["est_d_m"], "horizontal distance d, m"),
+        (theta_true, np.degrees(col["est_theta_rad"]), "azimuth theta, deg"),
+        (col["d_dot_true_mps"], col["est_d_dot_mps"], "d_dot, m/s"),
+    ]
+    for ax, (truth, est, label) in zip(axes, pairs, strict=True):
+        ax.plot(t, truth, color="k", lw=1, label="truth")
+        ax.plot(t, est, ".", ms=2, color="tab:orange", label=f"estimate ({result.perception})")
+        ax.set_ylabel(label)
+        ax.grid(True, alpha=0.3)
+    axes[0].set_ylim(0, min(float(np.nanmax(col["d_true_m"])), 1.5 * result.encounter_window_m))
+    axes[0].legend(loc="best", fontsize=8)
+    axes[-1].set_xlabel("t, s")
+    axes[0].set_title(f"{result.card_id} run {result.run_index}: estimate vs truth")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)

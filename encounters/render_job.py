@@ -14,18 +14,7 @@ from pathlib import Path
 from aircraft import AircraftState
 from encounters.cards import Card, load_card
 from encounters.errors import VisafeSimError
-from encounters.perception.rig import card_camera_rig
-
-_SITE_LAYOUTS = {"Nardo Airfield": "nardo_airfield"}
-
-
-def scene_config(card: Card, seed: int) -> object:
-    """The renderer's scene for a card: its weather, its site's layout, a seed for textures."""
-    from renderer.scene import SceneConfig, site_layout
-
-    layout = site_layout(_SITE_LAYOUTS.get(card.site.name, "generic"))
-    return SceneConfig(weather=card.environment.weather, site=layout, seed=seed)
-
+from encounters.perception.rig import card_camera_rig, scene_config
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Register ``render``."""

@@ -51,6 +51,7 @@ class EncounterRun:
         initial: the initial conditions drawn for it.
         wall_time_s: wall-clock time of the run, s (not part of the deterministic result).
         solve_times_s: (n,) the CBF-QP solve times of the run, s (empty for nominal).
+        perception: the run's perception pipeline (the rendered one keeps its frames).
     """
 
     result: EncounterResult
@@ -59,6 +60,7 @@ class EncounterRun:
     initial: InitialConditions
     wall_time_s: float
     solve_times_s: np.ndarray
+    perception: object = None
 
 
 def embedded_ownship(card: Card, seeds: RunSeeds) -> Ownship:
@@ -257,6 +259,9 @@ def run_encounter(
         message = f"{fault.kind.value}: {fault}"
     finally:
         ownship.close()
+        close = getattr(perception, "close", None)
+        if close is not None:
+            close()
 
     summary = metrics.summary()
     d_thr = flown.cbf.d_thr_m
@@ -303,4 +308,4 @@ def run_encounter(
         message=message,
     )
     return EncounterRun(result, log, flown, ic, time.perf_counter() - wall_start,
-                        np.asarray(solve_times))
+                        np.asarray(solve_times), perception)

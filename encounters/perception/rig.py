@@ -16,6 +16,20 @@ from renderer.rig import CameraRig
 from visafe.types import CameraModel
 
 
+_SITE_LAYOUTS = {"Nardo Airfield": "nardo_airfield"}
+
+
+def scene_config(card: Card, seed: int) -> object:
+    """The renderer's SceneConfig for a card: its weather, its site's layout, a texture seed.
+
+    Imported lazily: the scene loads VTK, which the other perception modes never need.
+    """
+    from renderer.scene import SceneConfig, site_layout
+
+    layout = site_layout(_SITE_LAYOUTS.get(card.site.name, "generic"))
+    return SceneConfig(weather=card.environment.weather, site=layout, seed=seed)
+
+
 def card_camera_rig(card: Card) -> CameraRig:
     """The renderer's rig for the card: active cameras, perception rate, tilt."""
     return CameraRig(
