@@ -258,6 +258,7 @@ def run_encounter(
         outcome_override = Outcome.AUTOPILOT_FAULT
         message = f"{fault.kind.value}: {fault}"
     finally:
+        autopilot = ownship.autopilot_version  # a SITL knows its version once connected
         ownship.close()
         close = getattr(perception, "close", None)
         if close is not None:

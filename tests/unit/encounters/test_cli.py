@@ -88,3 +88,17 @@ def test_console_script_entry_point() -> None:
                           capture_output=True, text=True, check=False)
     assert proc.returncode == 2
     assert proc.stderr.startswith("visafe-sim: error:") and proc.stderr.count("\n") == 1
+
+
+def test_ardupilot_autopilot_needs_a_binary(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                            capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.delenv("VISAFE_ARDUCOPTER", raising=False)
+    assert main(["run", "E1", "--autopilot", "ardupilot", "--out", str(tmp_path / "o")]) == 2
+    assert "VISAFE_ARDUCOPTER" in capsys.readouterr().err
+    not_exec = tmp_path / "arducopter"
+    not_exec.write_text("")
+    assert main(["run", "E1", "--autopilot", "ardupilot", "--sitl-bin", str(not_exec),
+                 "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "not executable" in err and err.count("\n") == 1
+    assert not (tmp_path / "o").exists()
