@@ -75,7 +75,7 @@ class AdapterTimeouts:
     """
 
     heartbeat_wall_s: float = 30.0
-    params_ap_s: float = 60.0
+    params_ap_s: float = 20.0
     armable_ap_s: float = 120.0
     command_ack_wall_s: float = 3.0
     mode_ap_s: float = 5.0
@@ -168,8 +168,12 @@ class DroneKitAdapter:
         self._last_setpoint: VelocitySetpoint | None = None
         self._last_setpoint_ap: float | None = None
         self._send_lock = threading.Lock()
+        self._params: dict[str, float] = {}
+        self._param_count = 0
+        self._param_indices: set[int] = set()
         self.frame_class: float | None = None
         self.params_count = 0
+        self.params_expected = 0
 
     # ------------------------------------------------------------------ listeners
 
@@ -187,6 +191,7 @@ class DroneKitAdapter:
         vehicle.add_message_listener("GPS_GLOBAL_ORIGIN", self._on_origin)
         vehicle.add_message_listener("HOME_POSITION", self._on_home)
         vehicle.add_message_listener("AUTOPILOT_VERSION", self._on_version)
+        vehicle.add_message_listener("PARAM_VALUE", self._on_param)
 
     def _on_any(self, _vehicle: object, _name: str, msg: object) -> None:
         with self._cond:
@@ -400,7 +405,11 @@ class DroneKitAdapter:
     # ------------------------------------------------------------------ start-up
 
     def connect(self) -> None:
-        """Connect, download parameters, set up the streams and the frame conversion."""
+        """Connect, wait until armable, download the parameters, set up the streams.
+
+        Raises:
+            OwnshipFault: LINK_LOST (no heartbeat / parameters), NOT_ARMABLE, STALE_STATE.
+        """
         t = self.timeouts
         try:
             vehicle = dronekit.connect(self.connection, _initialize=False, source_system=255,
@@ -430,56 +439,88 @@ class DroneKitAdapter:
         # the clock starts with ATTITUDE; LOCAL_POSITION_NED only once the EKF has an origin
         self._wait(lambda: self._t_boot_s is not None, what="first ATTITUDE (autopilot clock)",
                    kind=OwnshipFaultKind.STALE_STATE, ap_s=None, wall_s=t.heartbeat_wall_s)
-        self.download_parameters()  # before the fast streams: less to drop in the burst
+        # ArduCopter SITL streams its parameters slowly and stalls while it is still booting
+        # (EKF origin, GPS): download once it is armable, before the fast streams start
+        self.wait_armable()
+        self.download_parameters()
         self.set_message_interval(mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, self.stream_hz)
         self.set_message_interval(mavlink.MAVLINK_MSG_ID_ATTITUDE, self.stream_hz)
         self.request_message(mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
 
-    def download_parameters(self) -> None:
-        """Fetch all parameters (DroneKit's downloader) and read FRAME_CLASS."""
-        vehicle = self.vehicle
-        assert vehicle is not None
-        last_request = 0.0
+    def _on_param(self, _v: object, _n: str, msg: mavlink.MAVLink_param_value_message) -> None:
+        name = msg.param_id if isinstance(msg.param_id, str) else bytes(msg.param_id).decode()
+        with self._cond:
+            self._params[name.rstrip("\0")] = float(msg.param_value)
+            if msg.param_index != 65535:  # 65535: an unsolicited update, not part of a list
+                if msg.param_count != self._param_count:
+                    # the count changes while ArduPilot boots: keep what fits the new count
+                    self._param_count = int(msg.param_count)
+                    self._param_indices = {i for i in self._param_indices
+                                           if i < self._param_count}
+                if msg.param_index < self._param_count:
+                    self._param_indices.add(int(msg.param_index))
+            self._cond.notify_all()
 
-        progress = (0, time.monotonic())
+    def download_parameters(self) -> None:
+        """Fetch all parameters (PARAM_REQUEST_LIST, then the missing ones); read FRAME_CLASS.
+
+        DroneKit's own bookkeeping restarts whenever the reported parameter count changes,
+        which ArduCopter SITL does while it boots; the adapter keeps its own (by index, with
+        the latest count) and, when no new index came for 0.5 s, asks for the missing ones by
+        index, ten at a time.
+        """
+        last_request = 0.0
+        progress = (-1, time.monotonic())
 
         def loaded() -> bool:
             nonlocal last_request, progress
             now = time.monotonic()
-            if vehicle._params_count < 0:
-                if now - last_request > 2.0:
-                    vehicle._master.param_fetch_all()
-                    last_request = now
-                return False
-            got = sum(x is not None for x in vehicle._params_set)
+            got = len(self._param_indices)
             if got != progress[0]:
                 progress = (got, now)
-            elif now - progress[1] > 0.5 and now - last_request > 0.5:
-                # stalled (lost PARAM_VALUEs): ask for the missing ones, more than DroneKit's 50/s
-                missing = [i for i, x in enumerate(vehicle._params_set) if x is None][:200]
-                for index in missing:
-                    vehicle._master.mav.param_request_read_send(0, 0, b"", index)
+            if self._param_count == 0:
+                if now - last_request > 2.0:
+                    self._send(self._mav().param_request_list_encode(self._target_system,
+                                                                     self._target_component))
+                    last_request = now
+            elif now - progress[1] > 0.5 and now - last_request > 0.3:
+                # stalled: ask for the missing ones by index, a few at a time (ArduPilot
+                # queues at most 20 requests; a new list would restart from index 0)
+                missing = [i for i in range(self._param_count) if i not in self._param_indices]
+                for index in missing[:10]:
+                    self._send(self._mav().param_request_read_encode(
+                        self._target_system, self._target_component, b"", index))
                 last_request = now
-            return bool(vehicle._params_loaded)
+            return self._param_count > 0 and got >= self._param_count
 
         try:
             self._wait(loaded, what="parameter download", kind=OwnshipFaultKind.LINK_LOST,
                        ap_s=self.timeouts.params_ap_s)
         except OwnshipFault as fault:
-            got = sum(x is not None for x in vehicle._params_set)
-            raise OwnshipFault(fault.kind, f"{fault} [{got} of {vehicle._params_count} "
-                               "parameters received]") from fault
-        self.params_count = int(vehicle._params_count)
-        self.frame_class = vehicle._params_map.get("FRAME_CLASS")
+            if fault.kind is not OwnshipFaultKind.LINK_LOST or not self._param_indices:
+                raise OwnshipFault(fault.kind, f"{fault} [{len(self._param_indices)} of "
+                                   f"{self._param_count} parameters received]") from fault
+            # flying does not need every parameter: go on with what came (measured: ArduCopter
+            # SITL at speed-up 10 sometimes never sends the last ~50 of 1354)
+            _LOG.warning("parameter download incomplete: %d of %d received",
+                         len(self._param_indices), self._param_count)
+        self.params_expected = self._param_count
+        self.params_count = len(self._param_indices)
+        if "FRAME_CLASS" not in self._params:
+            self._send(self._mav().param_request_read_encode(
+                self._target_system, self._target_component, b"FRAME_CLASS", -1))
+            with contextlib.suppress(OwnshipFault):
+                self._wait(lambda: "FRAME_CLASS" in self._params, what="FRAME_CLASS",
+                           kind=OwnshipFaultKind.LINK_LOST, ap_s=None, wall_s=1.0)
+        self.frame_class = self._params.get("FRAME_CLASS")
         if self.frame_class is not None and int(self.frame_class) != FRAME_CLASS_HEXA:
             _LOG.warning("FRAME_CLASS is %s, not 2 (hexa): check the --defaults files",
                          self.frame_class)
 
     def parameter(self, name: str) -> float | None:
         """Return a downloaded parameter's value (None if unknown)."""
-        if self.vehicle is None:
-            return None
-        return self.vehicle._params_map.get(name)
+        with self._cond:
+            return self._params.get(name)
 
     def armable(self) -> bool:
         """Return True once armable.

@@ -110,7 +110,7 @@ def test_adapter_flies_the_guided_protocol_against_the_fake() -> None:
         assert fake.rx.intervals[30] == pytest.approx(20000.0)  # ATTITUDE 50 Hz
         time.sleep(0.2)
         assert adapter.version == "ArduCopter V4.7.0-dev (90700977)"
-        assert not adapter.armable() or fake.t_ap() >= 8.0
+        assert adapter.armable() and fake.t_ap() >= 8.0  # connect() waited for it
 
         adapter.start_flight(30.0)
         assert fake.mode == GUIDED and fake.armed
@@ -177,10 +177,10 @@ def test_never_armable_times_out_in_autopilot_time() -> None:
     fake = FakeArduCopter(port, speedup=20.0, armable_after_s=None).start()
     adapter = None
     try:
-        adapter = connected(fake, port)
+        adapter = DroneKitAdapter(f"udpin:127.0.0.1:{port}", SITE, timeouts=FAST)
         wall0 = time.monotonic()
         with pytest.raises(OwnshipFault) as info:
-            adapter.wait_armable()  # armable_ap_s = 20 s of autopilot time = 1 s of wall
+            adapter.connect()  # armable_ap_s = 20 s of autopilot time = 1 s of wall
         assert info.value.kind is OwnshipFaultKind.NOT_ARMABLE
         assert "autopilot time" in str(info.value)
         assert time.monotonic() - wall0 < 4.0
@@ -381,7 +381,7 @@ def test_cleanup_when_the_run_is_interrupted_or_killed(params_dir: Path, tmp_pat
         os.environ.update(FAKE_SITL_MODE="tree", FAKE_SITL_PIDFILE={str(pidfile)!r})
         proc = SitlProcess(SitlConfig(Path({str(FAKE_BIN)!r}),
             (Path({str(params_dir / 'copter.parm')!r}),), SitlHome(40.5, -79.9, 300.0),
-            isolation="loopback"))
+            isolation="loopback", scratch_root=Path({str(tmp_path)!r})))
         proc.start()
         print("started", flush=True)
         time.sleep(60)
