@@ -4,7 +4,7 @@ Public API: :func:`load`, :func:`dimensions`, :data:`PLATFORMS`, and the types b
 ``aircraft`` imports no other project package.
 """
 
-from aircraft.base import Airframe, AircraftError, CommandResult, VelocityControlled
+from aircraft.base import AircraftError, Airframe, CommandResult, VelocityControlled
 from aircraft.geodesy import Site
 from aircraft.registry import PLATFORMS, dimensions, load
 from aircraft.state import AircraftState, AirframeDimensions

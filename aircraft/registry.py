@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import importlib
 
-from aircraft.base import Airframe, AircraftError
+from aircraft.base import AircraftError, Airframe
 from aircraft.geodesy import Site
 from aircraft.state import AirframeDimensions
 from aircraft.wind import CALM, Wind

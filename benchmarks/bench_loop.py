@@ -57,7 +57,8 @@ def run(quick: bool) -> list[dict]:
     try:
         t0 = time.perf_counter()
         run_encounter(card, policy="visafe", run_index=0)
-        rows.append({"benchmark": "E1 visafe, truth, embedded ownship", "value": 1.0 / (time.perf_counter() - t0),
+        rate = 1.0 / (time.perf_counter() - t0)
+        rows.append({"benchmark": "E1 visafe, truth, embedded ownship", "value": rate,
                      "unit": "runs/s", "note": "one run"})
     except Exception as exc:  # noqa: BLE001
         rows.append({"benchmark": "E1 visafe", "value": "n/a", "unit": "", "note": repr(exc)[:80]})

@@ -81,7 +81,7 @@ def main(argv: list[str] | None = None) -> int:
             traceback.print_exc()
             rows.append({"benchmark": name, "value": "FAILED", "unit": "", "note": repr(exc)[:120]})
     table = format_table(rows)
-    stamp = dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    stamp = dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
     header = (f"## {stamp}, commit {git_revision()}{' (quick)' if args.quick else ''}\n\n"
               f"Machine: {machine_line()}\n\nCommand: `python3 -m benchmarks.run "
               f"{' '.join(argv if argv is not None else sys.argv[1:])}`\n")

@@ -1,0 +1,1 @@
+"""The encounter layer: cards, geometry, the loop, perception modes, metrics, campaigns, CLI."""

@@ -177,9 +177,12 @@ class CBFCard:
 
 @dataclass(frozen=True)
 class ThresholdsCard:
-    """Metric volumes: NMAC cylinder (horizontal radius, vertical half-height, m) and the
-    encounter window radius for HROC (m; 0 = the intruder's reliable detection range
-    d_max = 163.2 l)."""
+    """Metric volumes and run length.
+
+    The NMAC cylinder (horizontal radius, vertical half-height, m); the encounter window
+    radius for HROC (m; 0 = the intruder's reliable detection range d_max = 163.2 l); the
+    simulated time after the nominal CPA (s).
+    """
 
     nmac_horizontal_m: float = _f(30.0, 0.0, 1000.0, lo_open=True)
     nmac_vertical_m: float = _f(30.0, 0.0, 1000.0, lo_open=True)
@@ -189,8 +192,11 @@ class ThresholdsCard:
 
 @dataclass(frozen=True)
 class Distribution:
-    """One randomised card value: uniform on [low, high], or normal(mean, std) clipped to
-    [low, high] (clipping keeps every drawn run inside the card's stated envelope)."""
+    """One randomised card value.
+
+    Uniform on [low, high], or normal(mean, std) clipped to [low, high] (clipping keeps every
+    drawn run inside the card's stated envelope).
+    """
 
     distribution: str = _choice("uniform", DISTRIBUTIONS)
     low: float = _f(-math.inf)
@@ -468,4 +474,5 @@ def load_card(card_or_id: str | Path, overrides: list[str] | None = None) -> Car
 def with_value(card: Card, path: str, value: float) -> Card:
     """A copy of the card with one dotted ``section.field`` number replaced."""
     section, name = path.split(".")
-    return dataclasses.replace(card, **{section: dataclasses.replace(getattr(card, section), **{name: value})})
+    updated = dataclasses.replace(getattr(card, section), **{name: value})
+    return dataclasses.replace(card, **{section: updated})

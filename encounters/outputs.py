@@ -1,5 +1,8 @@
-"""Writing a run's outputs: all files are made in a staging folder and moved in at the end,
-so an error leaves nothing half-written in ``--out``."""
+"""Writing a run's outputs.
+
+All files are made in a staging folder and moved in at the end, so an error leaves nothing
+half-written in ``--out``.
+"""
 
 from __future__ import annotations
 
@@ -36,8 +39,9 @@ def check_output_dir(out_dir: Path) -> None:
 
 
 def write_run_outputs(run: EncounterRun, out_dir: Path) -> dict[str, Path]:
-    """Write result.json, trajectory.parquet, trajectory.png and timing.json into out_dir;
-    with fused perception also estimate.png, and with rendered perception cameras.mp4.
+    """Write result.json, trajectory.parquet, trajectory.png and timing.json into out_dir.
+
+    With fused perception also estimate.png, and with rendered perception cameras.mp4.
 
     ``timing.json`` holds wall-clock figures (run time, QP solve times); it is the only file
     that differs between two runs of the same card and seed.

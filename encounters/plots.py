@@ -21,7 +21,7 @@ def plot_run(log: TrajectoryLog, result: EncounterResult, path: Path) -> None:
     fig, (ax_map, ax_d, ax_h) = plt.subplots(1, 3, figsize=(15, 5), dpi=100,
                                              gridspec_kw={"width_ratios": [1.3, 1, 1]})
     ax_map.plot(col["own_e"], col["own_n"], label="ownship", color="tab:blue")
-    ax_map.plot(col["int_e"], col["int_n"], label=f"intruder", color="tab:red")
+    ax_map.plot(col["int_e"], col["int_n"], label="intruder", color="tab:red")
     ax_map.plot(col["own_e"][0], col["own_n"][0], "o", color="tab:blue")
     ax_map.plot(col["int_e"][0], col["int_n"][0], "o", color="tab:red")
     own_cpa, int_cpa = result.p_own_cpa_ned, result.p_int_cpa_ned

@@ -12,9 +12,10 @@ import argparse
 from pathlib import Path
 
 from aircraft import AircraftState
-from encounters.cards import Card, load_card
+from encounters.cards import load_card
 from encounters.errors import VisafeSimError
 from encounters.perception.rig import card_camera_rig, scene_config
+
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Register ``render``."""

@@ -1,0 +1,1 @@
+"""Ownship autopilots: the protocol, the embedded model, ArduPilot SITL."""

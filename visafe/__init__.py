@@ -1,0 +1,1 @@
+"""The onboard ViSafe stack: detection, fusion, control. Imports no other project package."""

@@ -1,5 +1,7 @@
-"""Messages of the onboard stack. ``visafe`` is flight software: these hold only what the
-payload computer sees (camera frames, odometry, a clock), never the simulator's truth.
+"""Messages of the onboard stack.
+
+``visafe`` is flight software: these hold only what the payload computer sees (camera
+frames, odometry, a clock), never the simulator's truth.
 
 Frames: NED at the ownship's local origin; camera x right, y down, z forward (OpenCV).
 """

@@ -20,12 +20,12 @@ from typing import Protocol
 import aircraft
 from aircraft import AircraftState
 from encounters.cards import Card
+from encounters.perception.rig import camera_models
 from encounters.perception.surrogate import (
     IntruderTruth,
     SurrogatePerception,
     load_surrogate_model,
 )
-from encounters.perception.rig import camera_models
 from encounters.perception.truth import TruthPerception
 from visafe.fusion import MultiViewTracker
 from visafe.types import ImageTrack, IntruderEstimate, Odometry
@@ -71,9 +71,11 @@ class TruthPipeline:
 
     def sense(self, tick: int, time_s: float, own: AircraftState,
               intruders: list[AircraftState]) -> None:
+        """Sample the exact estimates now; they are released after the latency."""
         self._delayed.push(tick, self._truth.estimates(own, intruders, time_s))
 
     def estimates(self, tick: int, time_s: float, odometry: Odometry) -> list[IntruderEstimate]:
+        """The newest released sample (held between perception frames)."""
         for batch in self._delayed.pop_due(tick):
             self._latest = batch  # type: ignore[assignment]
         return self._latest
@@ -97,10 +99,12 @@ class SurrogatePipeline:
 
     def sense(self, tick: int, time_s: float, own: AircraftState,
               intruders: list[AircraftState]) -> None:
+        """Draw one frame of image tracks from the sensor model."""
         truths = [IntruderTruth(s, self._frontal_diagonal_m) for s in intruders]
         self._delayed.push(tick, self._sensor.capture(own, truths, self._rng, time_s))
 
     def estimates(self, tick: int, time_s: float, odometry: Odometry) -> list[IntruderEstimate]:
+        """Fuse the image tracks released by now; return the confirmed tracks."""
         arrived: list[ImageTrack] = []
         for batch in self._delayed.pop_due(tick):
             arrived.extend(batch)  # type: ignore[arg-type]

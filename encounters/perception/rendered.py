@@ -68,6 +68,7 @@ class RenderedPipeline:
 
     def sense(self, tick: int, time_s: float, own: AircraftState,
               intruders: list[AircraftState]) -> None:
+        """Render the active cameras, run the detector on each frame, queue the image tracks."""
         frames = self._service.render(time_s, own, [(self._platform, s) for s in intruders],
                                       cameras=self._cameras)
         tracks: list[ImageTrack] = []
@@ -80,6 +81,7 @@ class RenderedPipeline:
         self._delayed.push(tick, tracks)
 
     def estimates(self, tick: int, time_s: float, odometry: Odometry) -> list[IntruderEstimate]:
+        """Fuse the image tracks released by now; return (and keep) the confirmed tracks."""
         arrived: list[ImageTrack] = []
         for batch in self._delayed.pop_due(tick):
             arrived.extend(batch)  # type: ignore[arg-type]
@@ -93,8 +95,11 @@ class RenderedPipeline:
 
 
 def write_rendered_video(pipeline: RenderedPipeline, card: Card, path: Path) -> Path:
-    """MP4 of the active cameras side by side: detector image tracks (green boxes, id, range)
-    and the fused track projected into each camera (red cross, range), at the frame rate."""
+    """Write an MP4 of the active cameras side by side, at the frame rate.
+
+    Detector image tracks are drawn as green boxes (id, range), the fused track projected
+    into each camera as a red cross (range).
+    """
     from renderer.rig import camera_pose, project_ned_points
 
     rig = card_camera_rig(card)

@@ -15,7 +15,6 @@ from encounters.cards import Card
 from renderer.rig import CameraRig
 from visafe.types import CameraModel
 
-
 _SITE_LAYOUTS = {"Nardo Airfield": "nardo_airfield"}
 
 

@@ -549,14 +549,16 @@ class SitlProcess:
         log_path = self.scratch_dir / "sitl-console.log" if self.scratch_dir else None
         with contextlib.ExitStack() as stack:
             log = stack.enter_context(open(log_path, "w")) if log_path else None  # noqa: SIM115
-            for raw in self._proc.stdout:
-                line = raw.decode(errors="replace").rstrip("\r\n")
-                if log is not None:
-                    with contextlib.suppress(OSError, ValueError):
-                        log.write(line + "\n")
-                with self._output.cond:
-                    self._output.lines.append(line)
-                    self._output.cond.notify_all()
+            # stop() closes the pipe under this thread: reading then raises, which ends it
+            with contextlib.suppress(OSError, ValueError):
+                for raw in self._proc.stdout:
+                    line = raw.decode(errors="replace").rstrip("\r\n")
+                    if log is not None:
+                        with contextlib.suppress(OSError, ValueError):
+                            log.write(line + "\n")
+                    with self._output.cond:
+                        self._output.lines.append(line)
+                        self._output.cond.notify_all()
         with self._output.cond:
             self._output.closed = True
             self._output.cond.notify_all()
