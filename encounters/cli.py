@@ -13,7 +13,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from aircraft.base import AircraftError
-from encounters import batch, checks, rehearsal, report
+from encounters import batch, checks, rehearsal, render_job, report
 from encounters.errors import VisafeSimError
 
 EXIT_USAGE = 2
@@ -48,7 +48,15 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--run-index", type=int, default=0, help="run index within the seed (spawn key)")
     run.add_argument("--policy", choices=("nominal", "visafe"), default="visafe")
     run.add_argument("--out", type=Path, help="output directory (default: out/<card>-<policy>-s<seed>)")
-    for module in (batch, report, rehearsal, checks, _detector_training):  # issues 10, 6
+    run.add_argument("--autopilot", choices=("embedded", "ardupilot"), default="embedded",
+                     help="embedded model (default) or ArduPilot SITL through DroneKit")
+    run.add_argument("--sitl-bin", type=Path, help="ArduCopter SITL binary (default: $VISAFE_ARDUCOPTER)")
+    run.add_argument("--sitl-params", type=Path,
+                     help="folder with copter.parm and copter-hexa.parm "
+                          "(default: beside the binary's source tree)")
+    run.add_argument("--speedup", type=float, default=10.0, help="SITL --speedup (default 10)")
+    run.add_argument("--instance", type=int, default=0, help="SITL instance; ports move by 10 per instance")
+    for module in (render_job, batch, report, rehearsal, checks, _detector_training):
         module.add_parser(sub)
     return parser
 
@@ -75,6 +83,7 @@ def cmd_cards(args: argparse.Namespace) -> int:
 
 def cmd_run(args: argparse.Namespace) -> int:
     """Fly one encounter, print a summary, write the outputs."""
+    from encounters.autopilots import ownship_factory
     from encounters.cards import load_card
     from encounters.outputs import check_output_dir, write_run_outputs
     from encounters.simulation import run_encounter
@@ -85,7 +94,10 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise VisafeSimError(f"--seed {seed}: must be >= 0")
     out = args.out or Path("out") / f"{card.id}-{args.policy}-s{seed}-r{args.run_index}"
     check_output_dir(out)
-    run = run_encounter(card, policy=args.policy, run_index=args.run_index, seed=seed)
+    factory = ownship_factory(args.autopilot, args.sitl_bin, args.sitl_params, args.speedup,
+                              args.instance)
+    run = run_encounter(card, policy=args.policy, run_index=args.run_index, seed=seed,
+                        ownship_factory=factory)
     written = write_run_outputs(run, out)
     r = run.result
     hroc = "n/a" if r.hroc_mps is None else f"{r.hroc_mps:.2f} m/s"
@@ -107,7 +119,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
-COMMANDS = {"cards": cmd_cards, "run": cmd_run, "batch": batch.cmd_batch,
+COMMANDS = {"cards": cmd_cards, "run": cmd_run, "render": render_job.cmd_render,
+            "batch": batch.cmd_batch,
             "report": report.cmd_report, "rehearse": rehearsal.cmd_rehearse,
             "check": checks.cmd_check}
 
