@@ -3,8 +3,8 @@
 Run with e.g. ``VISAFE_ARDUCOPTER=/path/to/arducopter python3 -m pytest -m sitl
 tests/integration/test_ardupilot_sitl.py``; the default parameter files are found in the
 binary's source tree (Tools/autotest/default_params/) or in ``VISAFE_SITL_PARAMS``.
-Until the encounter runner exists these fly the ownship directly (E1-style head-on leg north,
-E4-style leg east on the same SITL).
+The ownship is flown directly (E1-style head-on leg north, E4-style leg east on the same
+SITL) and through whole E1 and E4 encounters with both policies.
 """
 
 from __future__ import annotations
@@ -146,3 +146,21 @@ def test_sitl_crash_is_an_autopilot_fault() -> None:
     assert info.value.kind in (OwnshipFaultKind.PROCESS_EXITED, OwnshipFaultKind.LINK_LOST)
     assert time.monotonic() - wall0 < 10.0
     assert not Path(f"/proc/{pid}").exists() or "Z" in Path(f"/proc/{pid}/stat").read_text()
+
+
+@pytest.mark.parametrize("card_id", ["E1", "E4"])
+def test_encounter_with_visafe_on_real_sitl(card_id: str) -> None:
+    """The whole card through the CLI's factory: nominal loses separation, ViSafe keeps it."""
+    from encounters.autopilots import ownship_factory
+    from encounters.cards import load_card
+    from encounters.results import Outcome
+    from encounters.simulation import run_encounter
+
+    card = load_card(card_id)
+    factory = ownship_factory("ardupilot", None, PARAMS, SPEEDUP, instance=8)
+    nominal = run_encounter(card, "nominal", 0, ownship_factory=factory).result
+    visafe = run_encounter(card, "visafe", 0, ownship_factory=factory).result
+    assert nominal.autopilot.startswith("ArduCopter")
+    assert nominal.separation_min_m < card.cbf.d_thr_m
+    assert visafe.outcome in (Outcome.CLEAR, Outcome.INFEASIBLE)
+    assert visafe.separation_min_m > card.cbf.d_thr_m
