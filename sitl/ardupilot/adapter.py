@@ -352,6 +352,12 @@ class DroneKitAdapter:
         with self._send_lock:
             self.vehicle.send_mavlink(msg)
 
+    def set_param(self, name: str, value: float) -> None:
+        """Send PARAM_SET for one float parameter (no wait for the echo; SITL applies it at once)."""
+        msg = self._mav().param_set_encode(0, 0, name.encode("ascii"), float(value),
+                                           mavlink.MAV_PARAM_TYPE_REAL32)
+        self._send(msg)
+
     def _ack_after(self, command: int, sent: float) -> Callable[[], bool]:
         """Return a predicate: a COMMAND_ACK for command arrived after wall time sent."""
         return lambda: command in self._acks and self._acks[command][1] >= sent

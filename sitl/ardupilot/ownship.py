@@ -89,6 +89,12 @@ class ArduPilotOwnshipConfig:
     scratch_root: Path | None = None
 
 
+SLOW_DOWN_LAG_S = 0.25
+"""Lag of the loop behind SITL's clock (s) above which SITL's speed-up is halved."""
+SLOW_DOWN_EVERY_S = 2.0
+"""Autopilot seconds between two slow-downs (SIM_SPEEDUP takes effect within a frame)."""
+
+
 class ArduPilotOwnship:
     """ArduCopter SITL (hexa, default parameters) flown through DroneKit; an ``Ownship``."""
 
@@ -105,6 +111,10 @@ class ArduPilotOwnship:
         self._version: str | None = None
         self.max_lag_s = 0.0
         """Largest lead of the autopilot clock over the loop's tick at advance_to, s."""
+        self.speedup = float(config.speedup)
+        """SITL's current speed-up (lowered while the loop cannot keep up)."""
+        self.slow_downs = 0
+        self._last_slow_down_ap_s = -math.inf
         self._lag_warned = False
 
     # -- context manager
@@ -233,7 +243,25 @@ class ArduPilotOwnship:
             if lag > 0.1 and not self._lag_warned:
                 self._lag_warned = True
                 _LOG.warning("SITL runs %.2f s ahead of the encounter loop (speed-up %g too high "
-                             "for this loop: lower --speedup)", lag, self.config.speedup)
+                             "for this loop: lower --speedup)", lag, self.speedup)
+        self._slow_down_if_behind(lag, sample.t_ap_s)
+
+    def _slow_down_if_behind(self, lag_s: float, t_ap_s: float) -> None:
+        """Halve SITL's SIM_SPEEDUP (down to 1) while the loop lags behind it.
+
+        Acts when the lag exceeds ``SLOW_DOWN_LAG_S``, at most once per ``SLOW_DOWN_EVERY_S``
+        of autopilot time: a slow perception step then slows the autopilot instead of being
+        outrun by it.
+        """
+        if (lag_s <= SLOW_DOWN_LAG_S or self.speedup <= 1.0 or self.adapter is None
+                or t_ap_s - self._last_slow_down_ap_s < SLOW_DOWN_EVERY_S):
+            return
+        self.speedup = max(1.0, self.speedup / 2.0)
+        self._last_slow_down_ap_s = t_ap_s
+        self.slow_downs += 1
+        self.adapter.set_param("SIM_SPEEDUP", self.speedup)
+        _LOG.warning("encounter loop %.2f s behind SITL: SIM_SPEEDUP lowered to %g", lag_s,
+                     self.speedup)
 
     def odometry(self) -> OwnshipOdometry:
         """Return the latest state from the autopilot; time_s on the encounter clock."""

@@ -164,3 +164,23 @@ def test_encounter_with_visafe_on_real_sitl(card_id: str) -> None:
     assert nominal.separation_min_m < card.cbf.d_thr_m
     assert visafe.outcome in (Outcome.CLEAR, Outcome.INFEASIBLE)
     assert visafe.separation_min_m > card.cbf.d_thr_m
+
+
+def test_slow_perception_slows_sitl_down() -> None:
+    """A perception step slower than SITL at speed-up 10 lowers SIM_SPEEDUP; the run completes."""
+    from encounters.autopilots import ownship_factory
+    from encounters.cards import load_card
+    from encounters.simulation import run_encounter
+
+    made = []
+    base = ownship_factory("ardupilot", None, PARAMS, SPEEDUP, instance=9)
+
+    def factory(card, seeds):  # noqa: ANN001, ANN202
+        made.append(base(card, seeds))
+        return made[-1]
+
+    run = run_encounter(load_card("E4"), "nominal", 0, ownship_factory=factory,
+                        on_frame=lambda t, own, ints: time.sleep(0.05))
+    assert made[0].slow_downs >= 1
+    assert made[0].speedup < SPEEDUP
+    assert run.result.separation_min_m < run.card.cbf.d_thr_m

@@ -464,3 +464,45 @@ def test_ownship_fault_when_sitl_dies(params_dir: Path) -> None:
             own.advance_to(12 * k)
     assert info.value.kind in (OwnshipFaultKind.PROCESS_EXITED, OwnshipFaultKind.LINK_LOST)
     assert own.adapter is None and not own.process.running()  # closed by the fault
+
+
+class _ParamRecorderDouble:
+    """Test double of the adapter: records PARAM_SETs."""
+
+    def __init__(self) -> None:
+        self.sets: list[tuple[str, float]] = []
+
+    def set_param(self, name: str, value: float) -> None:
+        self.sets.append((name, value))
+
+
+def test_slow_loop_halves_sitl_speedup_down_to_one(tmp_path) -> None:
+    from aircraft.geodesy import Site
+    from sitl.ardupilot.ownship import (
+        SLOW_DOWN_EVERY_S,
+        SLOW_DOWN_LAG_S,
+        ArduPilotOwnship,
+        ArduPilotOwnshipConfig,
+    )
+
+    binary = tmp_path / "arducopter"
+    binary.write_text("#!/bin/sh\n")
+    binary.chmod(0o755)
+    params = tmp_path / "params"
+    params.mkdir()
+    for name in ("copter.parm", "copter-hexa.parm"):
+        (params / name).write_text("")
+    own = ArduPilotOwnship(ArduPilotOwnshipConfig(
+        site=Site("s", 40.0, -80.0, 300.0), binary=binary, params_dir=params, speedup=8.0))
+    own.adapter = _ParamRecorderDouble()  # type: ignore[assignment]
+    own._slow_down_if_behind(SLOW_DOWN_LAG_S / 2, 10.0)  # keeping up: nothing
+    assert own.adapter.sets == [] and own.speedup == 8.0
+    t = 10.0
+    for _ in range(6):
+        own._slow_down_if_behind(2 * SLOW_DOWN_LAG_S, t)
+        own._slow_down_if_behind(2 * SLOW_DOWN_LAG_S, t + 0.1)  # within the hold-off: ignored
+        t += SLOW_DOWN_EVERY_S
+    assert own.adapter.sets == [("SIM_SPEEDUP", 4.0), ("SIM_SPEEDUP", 2.0), ("SIM_SPEEDUP", 1.0)]
+    assert own.speedup == 1.0 and own.slow_downs == 3
+    own.adapter = None
+    own.close()
