@@ -22,7 +22,7 @@ MODELS_ROOT = Path(__file__).resolve().parent / "models"
 
 _FT = 0.3048
 
-_STATE_PROPERTIES = (
+STATE_PROPERTIES = (
     "position/lat-geod-deg",
     "position/long-gc-deg",
     "position/h-sl-ft",
@@ -36,6 +36,7 @@ _STATE_PROPERTIES = (
     "velocities/q-rad_sec",
     "velocities/r-rad_sec",
 )
+"""The properties :meth:`JSBSimAircraft.read_state_floats` reads, in its order."""
 
 
 class JSBSimAircraft:
@@ -70,7 +71,7 @@ class JSBSimAircraft:
         self._get = self.fdm.get_property_value
         self._set = self.fdm.set_property_value
         self._pm = self.fdm.get_property_manager()
-        self._state_getters = tuple(self.node(name).get_double_value for name in _STATE_PROPERTIES)
+        self._state_getters = tuple(self.node(name).get_double_value for name in STATE_PROPERTIES)
         self._time_getter = self.node("simulation/sim-time-sec").get_double_value
         self._lat0 = float(site.lat_deg)
         self._lon0 = float(site.lon_deg)

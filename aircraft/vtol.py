@@ -37,7 +37,7 @@ import numpy as np
 
 from aircraft.base import AircraftError, CommandResult
 from aircraft.geodesy import FEET_PER_METRE, Site
-from aircraft.jsbsim_base import JSBSimAircraft
+from aircraft.jsbsim_base import STATE_PROPERTIES, JSBSimAircraft
 from aircraft.state import AircraftState, AirframeDimensions
 from aircraft.wind import Wind
 
@@ -172,33 +172,10 @@ class VtolQuadplane:
         self._wind_n = float(w[0])
         self._wind_e = float(w[1])
         fdm = self._jsb.fdm
-        pm = fdm.get_property_manager()
-
-        def node(name: str):  # noqa: ANN202 (JSBSim's FGPropertyNode)
-            n = pm.get_node(name, False)
-            if n is None:
-                raise AircraftError(f"vtol_quadplane has no JSBSim property {name!r}")
-            return n
-
+        node = self._jsb.node
         self._run = fdm.run
-        g = [
-            node(name).get_double_value
-            for name in (
-                "position/lat-geod-deg",
-                "position/long-gc-deg",
-                "position/h-sl-ft",
-                "velocities/v-north-fps",
-                "velocities/v-east-fps",
-                "velocities/v-down-fps",
-                "attitude/phi-rad",
-                "attitude/theta-rad",
-                "attitude/psi-rad",
-                "velocities/p-rad_sec",
-                "velocities/q-rad_sec",
-                "velocities/r-rad_sec",
-                "simulation/sim-time-sec",
-            )
-        ]
+        g = [node(name).get_double_value
+             for name in (*STATE_PROPERTIES, "simulation/sim-time-sec")]
         self._get_state = g
         self._get_vn, self._get_ve, self._get_vd = g[3], g[4], g[5]
         self._get_h = g[2]
@@ -216,12 +193,7 @@ class VtolQuadplane:
         self._get_vt = node("velocities/vt-fps").get_double_value
         self._get_att_rates = g[6:12]
 
-        self._lat0 = float(site.lat_deg)
-        self._lon0 = float(site.lon_deg)
         self._alt0 = float(site.alt_m)
-        m_north, m_east = site.metres_per_rad
-        self._k_north = math.pi / 180.0 * m_north
-        self._k_east = math.pi / 180.0 * m_east
 
         self._divider = max(1, round(1.0 / (self.dt_s * self.GUIDANCE_HZ)))
         self._dt_guid = self._divider * self.dt_s
@@ -756,31 +728,10 @@ class VtolQuadplane:
 
     def state(self) -> AircraftState:
         """Return the truth state (site NED); rotor speeds are the four lift rotors', rad/s."""
-        lat, lon, h, vn, ve, vd, phi, theta, psi, p, q, r, t = [g() for g in self._get_state]
-        r1, r2, r3, r4 = [g() for g in self._get_rotor]
         # One array for everything (the fields are views of it): a third of the cost of six.
-        a = np.array(
-            [
-                (lat - self._lat0) * self._k_north,
-                (lon - self._lon0) * self._k_east,
-                self._alt0 - h * _FT,
-                vn * _FT,
-                ve * _FT,
-                vd * _FT,
-                phi,
-                theta,
-                psi,
-                p,
-                q,
-                r,
-                r1,
-                r2,
-                r3,
-                r4,
-            ]
-        )
+        a = np.array([*self._jsb.read_state_floats(), *[g() for g in self._get_rotor]])
         return AircraftState(
-            time_s=t,
+            time_s=self._get_state[12](),
             p_ned=a[0:3],
             v_ned=a[3:6],
             euler_rad=a[6:9],
