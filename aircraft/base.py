@@ -56,6 +56,13 @@ class Airframe(Protocol):
         """Current truth state."""
         ...
 
+    def read_state_floats(self) -> tuple[float, ...]:
+        """Return the truth state as a 12-tuple of floats (cheap; used every physics tick).
+
+        p_ned m, v_ned m/s, roll/pitch/yaw rad, body rates p, q, r rad/s.
+        """
+        ...
+
 
 @runtime_checkable
 class VelocityControlled(Protocol):

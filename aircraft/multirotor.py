@@ -83,6 +83,7 @@ class _Hexarotor(JSBSimAircraft):
         super().__init__(self.MODEL, site, wind, dt_s, turbulence_seed)
         self.name = self.DIMENSIONS.name
         self.dimensions = self.DIMENSIONS
+        self._wind_ne = tuple(float(x) for x in self.wind.v_ned[:2])  # steady wind, m/s
         g = self._get
         # mass properties are only evaluated by JSBSim's initial-condition run
         self.initialise(np.zeros(3), np.zeros(3), 0.0)
@@ -190,8 +191,8 @@ class _Hexarotor(JSBSimAircraft):
             vn *= vmax / speed
             ve *= vmax / speed
         # air velocity needed against the steady wind
-        w = self.wind.v_ned
-        an, ae = vn - float(w[0]), ve - float(w[1])
+        wn, we = self._wind_ne
+        an, ae = vn - wn, ve - we
         air = math.hypot(an, ae)
         amax = self.MAX_AIRSPEED_MPS
         if air > amax:
@@ -199,7 +200,6 @@ class _Hexarotor(JSBSimAircraft):
                 # largest ground speed along the same course with airspeed <= amax
                 speed = math.hypot(vn, ve)
                 un, ue = vn / speed, ve / speed
-                wn, we = float(w[0]), float(w[1])
                 b = un * wn + ue * we
                 disc = b * b - (wn * wn + we * we - amax * amax)
                 new = max(0.0, b + math.sqrt(disc)) if disc >= 0.0 else 0.0
@@ -221,7 +221,7 @@ class _Hexarotor(JSBSimAircraft):
         Horizontal speed beyond GUIDED.max_speed_mps, vertical speed beyond the climb/descent
         limits and yaw rate beyond GUIDED.max_yaw_rate_rad_s are clipped and reported.
         """
-        vn, ve, vd = (float(x) for x in np.asarray(v_ned, dtype=float).reshape(3))
+        vn, ve, vd = np.asarray(v_ned, dtype=float).reshape(3).tolist()
         yr = float(yaw_rate_rad_s)
         _finite("v_ned", vn, ve, vd)
         _finite("yaw_rate_rad_s", yr)

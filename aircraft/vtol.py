@@ -726,6 +726,10 @@ class VtolQuadplane:
         if not self._run():
             raise AircraftError("JSBSim stopped (run() returned False)")
 
+    def read_state_floats(self) -> tuple[float, ...]:
+        """Fast truth read-out: see :meth:`aircraft.jsbsim_base.JSBSimAircraft.read_state_floats`."""
+        return self._jsb.read_state_floats()
+
     def state(self) -> AircraftState:
         """Return the truth state (site NED); rotor speeds are the four lift rotors', rad/s."""
         # One array for everything (the fields are views of it): a third of the cost of six.

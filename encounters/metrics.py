@@ -10,6 +10,7 @@ d_dot over those ticks, the closing part of the encounter (the paper's head-on f
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -39,16 +40,19 @@ class SeparationMetrics:
         self._min = math.inf
         self._t_cpa = math.nan
         self._dz_cpa = math.nan
-        self._p_own_cpa: list[float] = [math.nan] * 3
-        self._p_int_cpa: list[float] = [math.nan] * 3
+        nan3 = (math.nan, math.nan, math.nan)
+        self._cpa: tuple[Sequence[float], Sequence[float]] = (nan3, nan3)  # p_own, p_int
         self._nmac = False
         self._window_open = False
         self._d_dots: list[tuple[float, float]] = []  # (time, d_dot) inside the window
         self._last_d_dot = 0.0
 
-    def update(self, time_s: float, p_own: np.ndarray, v_own: np.ndarray,
-               p_int: np.ndarray, v_int: np.ndarray) -> float:
-        """Add one truth sample; return the horizontal separation, m."""
+    def update(self, time_s: float, p_own: Sequence[float], v_own: Sequence[float],
+               p_int: Sequence[float], v_int: Sequence[float]) -> float:
+        """Add one truth sample (NED (3,), m and m/s); return the horizontal separation, m.
+
+        Plain float sequences are the fastest argument type.
+        """
         dn, de = p_int[0] - p_own[0], p_int[1] - p_own[1]
         d = math.hypot(dn, de)
         dz = abs(p_int[2] - p_own[2])
@@ -56,8 +60,7 @@ class SeparationMetrics:
         self._last_d_dot = d_dot
         if d < self._min:
             self._min, self._t_cpa, self._dz_cpa = d, time_s, dz
-            self._p_own_cpa = [float(x) for x in p_own]
-            self._p_int_cpa = [float(x) for x in p_int]
+            self._cpa = (tuple(p_own), tuple(p_int))
         if d < self.nmac_horizontal_m and dz < self.nmac_vertical_m:
             self._nmac = True
         if d <= self.window_m:
@@ -73,8 +76,8 @@ class SeparationMetrics:
             separation_min_m=self._min,
             t_cpa_s=self._t_cpa,
             vertical_separation_at_cpa_m=self._dz_cpa,
-            p_own_cpa_ned=self._p_own_cpa,
-            p_int_cpa_ned=self._p_int_cpa,
+            p_own_cpa_ned=[float(x) for x in self._cpa[0]],
+            p_int_cpa_ned=[float(x) for x in self._cpa[1]],
             nmac=self._nmac,
             hroc_mps=float(np.mean(closing)) if closing else None,
             closing_at_end=self._last_d_dot < 0.0,

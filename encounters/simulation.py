@@ -198,19 +198,27 @@ def run_encounter(
     try:
         ownship.reset(ic.p_own_ned, ic.v_own_ned, ic.chi_own_rad, 0)
         own = ownship.odometry()
-        int_state = intruder.state()
-        metrics.update(0.0, own.p_ned, own.v_ned, int_state.p_ned, int_state.v_ned)
+        # the intruder's truth: plain floats every physics tick (metrics, log); the
+        # AircraftState only where perception needs one (it costs ~10 us to build)
+        int_floats = intruder.read_state_floats()
+        int_state: AircraftState | None = None
+        odo: Odometry | None = None
+        metrics.update(0.0, own.p_ned.tolist(), own.v_ned.tolist(), int_floats[0:3],
+                       int_floats[3:6])
         for tick in _event_ticks(end_tick, (perception_p, fusion_p, control_p, physics_p)):
             t = tick / TICK_HZ
             if tick % perception_p == 0:
+                if int_state is None:
+                    int_state = intruder.state()
                 own_truth = _own_state(own)
                 perception.sense(tick, t, own_truth, [int_state])
                 if on_frame is not None:
                     on_frame(t, own_truth, [int_state])
             if tick % fusion_p == 0:
-                estimates = perception.estimates(tick, t, _odometry(own))
+                odo = odo or _odometry(own)
+                estimates = perception.estimates(tick, t, odo)
             if tick % control_p == 0:
-                odo = _odometry(own)
+                odo = odo or _odometry(own)
                 u_nom = nominal.command(odo)
                 h = bound = slack = nan
                 active = False
@@ -218,8 +226,9 @@ def run_encounter(
                     certified = safety_filter.certify(estimates, odo, u_nom)
                     u_safe = np.asarray(certified.u_safe, dtype=float)
                     if estimates:
-                        h, bound = float(np.max(certified.h)), float(np.max(certified.cbf_bound))
-                        slack = float(np.max(certified.slack)) if np.size(certified.slack) else 0.0
+                        h = max(certified.h.tolist(), default=nan)
+                        bound = max(certified.cbf_bound.tolist(), default=nan)
+                        slack = max(certified.slack.tolist(), default=0.0)
                         h_max = max(h_max, h)
                         solve_times.append(float(certified.solve_time_s))
                     active = bool(certified.active)
@@ -233,13 +242,15 @@ def run_encounter(
                     VelocitySetpoint(command.v_ned, command.yaw_rate_rad_s), tick)
                 clips += bool(getattr(result, "clipped", False))
                 est = estimates[0] if estimates else None
-                d_true = math.hypot(int_state.p_ned[0] - own.p_ned[0], int_state.p_ned[1] - own.p_ned[1])
-                rel_p = int_state.p_ned[:2] - own.p_ned[:2]
-                rel_v = int_state.v_ned[:2] - own.v_ned[:2]
+                own_p, own_v = own.p_ned.tolist(), own.v_ned.tolist()
+                rel_n, rel_e = int_floats[0] - own_p[0], int_floats[1] - own_p[1]
+                d_true = math.hypot(rel_n, rel_e)
+                d_dot_true = (rel_n * (int_floats[3] - own_v[0])
+                              + rel_e * (int_floats[4] - own_v[1])) / max(d_true, 1e-9)
                 log.append((
-                    t, *own.p_ned, *own.v_ned, *own.euler_rad,
-                    *int_state.p_ned, *int_state.v_ned, float(int_state.euler_rad[2]),
-                    d_true, float(rel_p @ rel_v) / max(d_true, 1e-9),
+                    t, *own_p, *own_v, *own.euler_rad.tolist(),
+                    *int_floats[0:6], int_floats[8],
+                    d_true, d_dot_true,
                     float(est is not None),
                     est.d_m if est else nan, est.theta_rad if est else nan,
                     est.d_dot_mps if est else nan, est.theta_dot_rad_s if est else nan,
@@ -251,9 +262,11 @@ def run_encounter(
                 intruder.step()
                 ownship.advance_to(tick + physics_p)
                 own = ownship.odometry()
-                int_state = intruder.state()
-                metrics.update((tick + physics_p) / TICK_HZ, own.p_ned, own.v_ned,
-                               int_state.p_ned, int_state.v_ned)
+                odo = None
+                int_floats = intruder.read_state_floats()
+                int_state = None
+                metrics.update((tick + physics_p) / TICK_HZ, own.p_ned.tolist(),
+                               own.v_ned.tolist(), int_floats[0:3], int_floats[3:6])
     except OwnshipFault as fault:
         outcome_override = Outcome.AUTOPILOT_FAULT
         message = f"{fault.kind.value}: {fault}"

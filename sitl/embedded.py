@@ -133,13 +133,14 @@ class EmbeddedOwnship:
 
     def odometry(self) -> OwnshipOdometry:
         """Truth state of the model; time_s is the encounter clock (tick / 600 Hz), s."""
-        s = self.aircraft.state()
+        a = np.array(self.aircraft.read_state_floats())  # one allocation; fields are views
+        a.flags.writeable = False
         return OwnshipOdometry(
             time_s=self._tick / TICK_HZ,
-            p_ned=s.p_ned,
-            v_ned=s.v_ned,
-            euler_rad=s.euler_rad,
-            omega_body=s.omega_body,
+            p_ned=a[0:3],
+            v_ned=a[3:6],
+            euler_rad=a[6:9],
+            omega_body=a[9:12],
         )
 
     def close(self) -> None:

@@ -8,6 +8,7 @@ Frames: NED at the ownship's local origin; camera x right, y down, z forward (Op
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -34,12 +35,12 @@ class Odometry:
     @property
     def ground_speed_mps(self) -> float:
         """Horizontal speed, m/s."""
-        return float(np.hypot(self.v_ned[0], self.v_ned[1]))
+        return math.hypot(float(self.v_ned[0]), float(self.v_ned[1]))
 
     @property
     def course_rad(self) -> float:
         """Course over ground from North towards East, rad."""
-        return float(np.arctan2(self.v_ned[1], self.v_ned[0]))
+        return math.atan2(float(self.v_ned[1]), float(self.v_ned[0]))
 
 
 @dataclass(frozen=True)

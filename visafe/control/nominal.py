@@ -166,6 +166,8 @@ class NominalController:
             raise ControlError(
                 f"NominalController: p_route_ne must have shape (2,), got {self.p_route_ne.shape}"
             )
+        if self.p_route_ne is not None:
+            self._route_n, self._route_e = (float(x) for x in self.p_route_ne)
         self.lookahead_m = float(lookahead_m)
         self._last: tuple[float, float, float] | None = None  # time, e_v, e_chi
 
@@ -174,11 +176,12 @@ class NominalController:
         self._last = None
 
     def course_reference(self, p_ne: np.ndarray) -> float:
-        """Course to steer at position p_ne (2,) m, rad."""
+        """Course to steer at position p_ne (2,) m (North, East; a (3,) NED works too), rad."""
         if self.p_route_ne is None:
             return self.chi_ref_rad
         c, s = math.cos(self.chi_ref_rad), math.sin(self.chi_ref_rad)
-        dn, de = p_ne[0] - self.p_route_ne[0], p_ne[1] - self.p_route_ne[1]
+        dn = float(p_ne[0]) - self._route_n
+        de = float(p_ne[1]) - self._route_e
         e_ct = -s * dn + c * de  # right of the route > 0
         return self.chi_ref_rad - math.atan(e_ct / self.lookahead_m)
 
@@ -187,7 +190,7 @@ class NominalController:
         v = odometry.ground_speed_mps
         chi = course_of(odometry)
         e_v = self.v_ref_mps - v
-        e_chi = wrap_pi(self.course_reference(odometry.p_ned[:2]) - chi)
+        e_chi = wrap_pi(self.course_reference(odometry.p_ned) - chi)
         de_v = de_chi = 0.0
         t = float(odometry.time_s)
         if self._last is not None and t > self._last[0]:
@@ -195,8 +198,7 @@ class NominalController:
             de_v = (e_v - self._last[1]) / dt
             de_chi = wrap_pi(e_chi - self._last[2]) / dt
         self._last = (t, e_v, e_chi)
-        u = np.array(
-            [self.kp_v * e_v + self.kd_v * de_v, self.kp_chi * e_chi + self.kd_chi * de_chi]
-        )
-        u_min, u_max = self.limits.box(v)
-        return np.clip(u, u_min, u_max)
+        lo, hi, w = self.limits.box_scalars(v)
+        u_v = min(max(self.kp_v * e_v + self.kd_v * de_v, lo), hi)
+        u_chi = min(max(self.kp_chi * e_chi + self.kd_chi * de_chi, -w), w)
+        return np.array([u_v, u_chi])

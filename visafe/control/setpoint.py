@@ -138,7 +138,10 @@ class SetpointConverter:
     def convert(self, u_safe: np.ndarray, odometry: Odometry) -> SetpointCommand:
         """Return the setpoint for u_safe (2,) = [v_dot m/s^2, chi_dot rad/s] at this odometry."""
         u = np.asarray(u_safe, dtype=float)
-        if u.shape != (2,) or not np.all(np.isfinite(u)):
+        if u.shape != (2,):
+            raise ControlError(f"SetpointConverter: u_safe must be finite, shape (2,), got {u}")
+        u_v, u_chi = u.tolist()
+        if not (math.isfinite(u_v) and math.isfinite(u_chi)):
             raise ControlError(f"SetpointConverter: u_safe must be finite, shape (2,), got {u}")
         if self.basis == "command" and self._prev is not None:
             v0, chi0 = self._prev
@@ -148,9 +151,9 @@ class SetpointConverter:
             t_v, t_chi = max(self.tau_v_s, self.period_s), max(self.tau_chi_s, self.period_s)
         else:
             t_v = t_chi = self.period_s
-        v_cmd = v0 + float(u[0]) * t_v
+        v_cmd = v0 + u_v * t_v
         v_cmd = min(max(v_cmd, self.limits.v_min_mps), self.limits.v_max_mps)
-        chi_cmd = wrap_pi(chi0 + float(u[1]) * t_chi)
+        chi_cmd = wrap_pi(chi0 + u_chi * t_chi)
         self._prev = (v_cmd, chi_cmd)
 
         v_down = 0.0
@@ -158,8 +161,8 @@ class SetpointConverter:
             v_down = self.k_alt_per_s * (self.z_ref_m - float(odometry.p_ned[2]))
             v_down = min(max(v_down, -self.vz_max_mps), self.vz_max_mps)
 
-        roll, pitch, yaw = (float(x) for x in odometry.euler_rad)
-        psi_dot = float(u[1]) + self.k_yaw_per_s * wrap_pi(chi_cmd - yaw)
+        roll, pitch, yaw = odometry.euler_rad.tolist()
+        psi_dot = u_chi + self.k_yaw_per_s * wrap_pi(chi_cmd - yaw)
         r_cmd = psi_dot
         if self.compensate_pitch:
             r_cmd = psi_dot * math.cos(pitch) / max(abs(math.cos(roll)), 0.5)
