@@ -6,7 +6,8 @@
 set -euo pipefail
 cd "$(dirname "$0")"
 extras=""
-if [[ "${1:-}" == "--test" ]]; then extras="[test]"; fi
+# --test adds the test tools and Ray (the optional engine), so the suite exercises --engine ray
+if [[ "${1:-}" == "--test" ]]; then extras="[test,ray]"; fi
 if ! ldconfig -p 2>/dev/null | grep -q 'libEGL.so.1'; then
   if [[ $(id -u) -eq 0 ]] && command -v apt-get >/dev/null; then
     apt-get update -qq && apt-get install -y -qq libegl1 libegl-mesa0 libgl1-mesa-dri >/dev/null

@@ -86,34 +86,45 @@ def run(quick: bool) -> list[dict]:
                          f"across weathers + {n_visafe} ViSafe); goal < {GOAL_MIN:g} min: "
                          f"{'met' if ideal < GOAL_MIN else 'NOT met'}"})
     spec = BatchSpec(cards=CARDS, runs=runs, perception=perception, keep_logs=0)
-    rates: dict[int, float] = {}
-    for workers in (1, 2):
-        with tempfile.TemporaryDirectory(prefix="bench-campaign-") as tmp:
-            start = time.perf_counter()
-            s = run_batch(spec, Path(tmp) / "b", workers=workers, progress=False, echo=_quiet)
-            wall = time.perf_counter() - start
-        if s.errors:
-            rows.append({"benchmark": f"campaign batch, {workers} worker(s)", "value": "n/a",
-                         "unit": "", "note": f"{s.errors} runs failed: {s.error_samples[:1]}"})
-            continue
-        rates[workers] = s.steady_runs_per_s
-        startup = wall - s.first_to_last_s - 1.0 / max(s.steady_runs_per_s, 1e-9)
-        rows.append({
-            "benchmark": f"campaign batch, {workers} local worker(s)",
-            "value": s.steady_runs_per_s, "unit": "flights/s",
-            "note": f"{s.ran} flights ({', '.join(CARDS)} x nominal+visafe, {perception}); "
-                    f"wall {wall:.1f} s incl. ~{max(startup, 0.0):.1f} s start-up; "
-                    f"load avg {os.getloadavg()[0]:.1f}",
-        })
-        minutes = flights / s.steady_runs_per_s / 60.0
-        rows.append({
-            "benchmark": f"24,000-run campaign at that rate, {workers} worker(s)",
-            "value": minutes, "unit": "min",
-            "note": f"{flights} flights / rate; goal < {GOAL_MIN:g} min: "
-                    f"{'met' if minutes < GOAL_MIN else 'NOT met'}",
-        })
-    if 1 in rates and 2 in rates:
-        rows.append({"benchmark": "campaign batch speed-up, 2 vs 1 local workers",
-                     "value": rates[2] / rates[1], "unit": "x",
-                     "note": f"2 cores shared with other jobs (load avg {load:.1f})"})
+    engines = ["local"]
+    try:
+        import ray  # noqa: F401
+        engines.append("ray")
+    except ImportError:
+        rows.append({"benchmark": "campaign batch, ray engine", "value": "n/a", "unit": "",
+                     "note": "ray not installed (pip install 'visafe-sim[ray]')"})
+    for engine in engines:
+        rates: dict[int, float] = {}
+        for workers in (1, 2):
+            with tempfile.TemporaryDirectory(prefix="bench-campaign-") as tmp:
+                start = time.perf_counter()
+                s = run_batch(spec, Path(tmp) / "b", workers=workers, engine=engine,
+                              progress=False, echo=_quiet)
+                wall = time.perf_counter() - start
+            label = f"{workers} {engine} worker(s)"
+            if s.errors:
+                rows.append({"benchmark": f"campaign batch, {label}", "value": "n/a",
+                             "unit": "", "note": f"{s.errors} runs failed: {s.error_samples[:1]}"})
+                continue
+            rates[workers] = s.steady_runs_per_s
+            startup = wall - s.first_to_last_s - 1.0 / max(s.steady_runs_per_s, 1e-9)
+            rows.append({
+                "benchmark": f"campaign batch, {label}",
+                "value": s.steady_runs_per_s, "unit": "flights/s",
+                "note": f"{s.ran} flights ({', '.join(CARDS)} x nominal+visafe, {perception}); "
+                        f"wall {wall:.1f} s incl. ~{max(startup, 0.0):.1f} s start-up; "
+                        f"load avg {os.getloadavg()[0]:.1f}",
+            })
+            minutes = flights / s.steady_runs_per_s / 60.0
+            rows.append({
+                "benchmark": f"24,000-run campaign at that rate, {label}",
+                "value": minutes, "unit": "min",
+                "note": f"{flights} flights / rate; goal < {GOAL_MIN:g} min: "
+                        f"{'met' if minutes < GOAL_MIN else 'NOT met'}",
+            })
+        if 1 in rates and 2 in rates:
+            goal = "; goal >= 1.8x" if engine == "ray" else ""
+            rows.append({"benchmark": f"campaign batch speed-up, 2 vs 1 {engine} workers",
+                         "value": rates[2] / rates[1], "unit": "x",
+                         "note": f"2 cores (load avg at start {load:.1f}){goal}"})
     return rows

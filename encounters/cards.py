@@ -214,6 +214,8 @@ class ExpectCard:
     max_violations: int | None = field(default=None, metadata={"lo": 0})
     hroc_min_mps: float | None = _f(None)  # type: ignore[arg-type]
     min_vertical_separation_m: float | None = _f(None, 0.0, None)  # type: ignore[arg-type]
+    max_wind_mps: float | None = _f(None, 0.0, None)  # type: ignore[arg-type]
+    min_reaction_margin_s: float | None = _f(None)  # type: ignore[arg-type]
     policy: str = _choice("visafe", ("nominal", "visafe"))
 
 

@@ -12,6 +12,15 @@ the policy ``expect.policy``. The criteria (unset ones are not checked):
 ``hroc_min_mps``       mean HROC >= the value (HROC < 0 is closing, so -15 means "close no
                        faster than 15 m/s on average"); passes when no run entered the
                        encounter window (nothing closed)
+``min_vertical_        the least vertical separation at the closest approach >= the value
+separation_m``
+``max_wind_mps``       the abort wind of a field card: the strongest steady wind any run
+                       flew (the card's wind, or the top of its ``[randomise]`` wind draws)
+                       <= the value, i.e. the rehearsal stays inside the crew's wind limit;
+                       the separation of the windiest run is shown beside it
+``min_reaction_        the worst-case reaction-time margin of the plans (reaction time
+margin_s``             available d_max / closure at the tolerance envelope's corners, minus
+                       the avoidance need; see :mod:`encounters.rehearsal`) >= the value, s
 =====================  ===========================================================
 
 A run that raised, or ended in ``AUTOPILOT_FAULT``, fails the card's ``runs completed`` case.
@@ -23,6 +32,7 @@ arguments expand as in ``visafe-sim batch`` (``E1`` is both horizons).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import tempfile
 import time
 import xml.etree.ElementTree as ET
@@ -41,6 +51,7 @@ from encounters.batch import (
 from encounters.cards import Card, ExpectCard, load_card
 from encounters.errors import VisafeSimError
 from encounters.results import EncounterResult, Outcome
+from encounters.seeding import randomise, run_seeds
 from encounters.store import ResultStore, RunRecord
 from encounters.tables import clopper_pearson
 
@@ -85,8 +96,51 @@ class CardCheck:
 
 def expect_is_empty(expect: ExpectCard) -> bool:
     """Whether the block sets no criterion."""
-    return all(getattr(expect, k) is None for k in
-               ("min_separation_m", "p_nmac_max", "max_violations", "hroc_min_mps"))
+    return all(getattr(expect, f.name) is None for f in dataclasses.fields(expect)
+               if f.name != "policy")
+
+
+def evaluate_plan_criteria(card: Card, records: Sequence[RunRecord]
+                           ) -> tuple[CriterionResult, ...]:
+    """The [expect] criteria judged on the runs' plans (their randomised cards), not on the flight.
+
+    ``max_wind_mps`` and ``min_reaction_margin_s`` (see the module docstring).
+    """
+    expect = card.expect
+    out: list[CriterionResult] = []
+    if expect.max_wind_mps is not None:
+        limit = expect.max_wind_mps
+        flown = [(randomise(card, run_seeds(r.key.seed, r.key.run_index).randomise)
+                  .environment.wind_speed_mps, r) for r in records]
+        if flown:
+            wind, rec = max(flown, key=lambda w: w[0])
+            sep = (f", separation min {rec.result.separation_min_m:.2f} m"
+                   if rec.result is not None else "")
+            out.append(CriterionResult(
+                "max_wind_mps", f"strongest wind flown <= {limit:g} m/s", wind, wind <= limit,
+                f"strongest steady wind {wind:.2f} m/s (run {rec.key.run_index}{sep}); "
+                f"turbulence {card.environment.turbulence_mps:g} m/s rms"))
+        else:
+            out.append(CriterionResult("max_wind_mps", f"strongest wind flown <= {limit:g} m/s",
+                                       None, False, "no runs"))
+    if expect.min_reaction_margin_s is not None:
+        from encounters.rehearsal import reaction_profile  # rehearsal imports this module
+
+        limit = expect.min_reaction_margin_s
+        if records:
+            seed = records[0].key.seed
+            n = max(r.key.run_index for r in records) + 1
+            prof = reaction_profile(card, n, seed)
+            margin = prof.worst_available_s - prof.needed_s
+            out.append(CriterionResult(
+                "min_reaction_margin_s", f"reaction-time margin >= {limit:g} s", margin,
+                margin >= limit, f"worst case {prof.worst_available_s:.2f} s available - "
+                f"{prof.needed_s:.2f} s needed = {margin:.2f} s (d_max {prof.d_max_m:.1f} m)"))
+        else:
+            out.append(CriterionResult("min_reaction_margin_s",
+                                       f"reaction-time margin >= {limit:g} s", None, False,
+                                       "no runs"))
+    return tuple(out)
 
 
 def evaluate_expect(expect: ExpectCard, results: Sequence[EncounterResult],
@@ -160,8 +214,8 @@ def check_records(card: Card, records: Sequence[RunRecord], wall_time_s: float =
             and r.key.policy == card.expect.policy]
     results = [r.result for r in mine if r.status == "ok" and r.result is not None]
     errors = [r.error.splitlines()[0] if r.error else "error" for r in mine if r.status != "ok"]
-    return CardCheck(card.id, card.source, card.expect.policy, len(mine),
-                     evaluate_expect(card.expect, results, errors), wall_time_s)
+    criteria = evaluate_expect(card.expect, results, errors) + evaluate_plan_criteria(card, mine)
+    return CardCheck(card.id, card.source, card.expect.policy, len(mine), criteria, wall_time_s)
 
 
 def run_checks(refs: Sequence[str], *, runs: int | None = None, seed: int | None = None,

@@ -144,3 +144,44 @@ def test_min_vertical_separation_criterion() -> None:
     assert crit["min_vertical_separation_m"].value == 4.0
     crit = {c.name: c for c in evaluate_expect(ExpectCard(min_vertical_separation_m=3.0), results)}
     assert crit["min_vertical_separation_m"].passed
+
+
+def _records(card, n):
+    from encounters.store import RunRecord, TaskInfo, TaskKey
+
+    info = TaskInfo("E1", "head-on", "above", True, "truth")
+    recs = []
+    for i in range(n):
+        r = fake_run_encounter(card, "visafe", i, card.seed).result
+        key = TaskKey(card.id, card.environment.weather, "visafe", i, card.seed)
+        recs.append(RunRecord(key, info, "ok", r, "", None, 0.0, 1))
+    return recs
+
+
+def test_field_card_wind_and_reaction_margin_criteria_judge_the_plans():
+    from encounters.rehearsal import reaction_profile, resolve_field_card
+    from encounters.seeding import randomise, run_seeds
+
+    card = load_card(resolve_field_card("E1"))
+    recs = _records(card, 6)
+    winds = [randomise(card, run_seeds(card.seed, i).randomise).environment.wind_speed_mps
+             for i in range(6)]
+    assert max(winds) > 0.5  # the field card draws its wind (0-4 m/s)
+    prof = reaction_profile(card, 6, card.seed)
+    margin = prof.worst_available_s - prof.needed_s
+
+    def judged(**kw):
+        c = dataclasses.replace(card, expect=dataclasses.replace(card.expect, **kw))
+        return _by_name(checks.evaluate_plan_criteria(c, recs))
+
+    ok = judged(max_wind_mps=max(winds), min_reaction_margin_s=margin - 1e-9)
+    assert ok["max_wind_mps"].passed and ok["max_wind_mps"].value == pytest.approx(max(winds))
+    assert ok["min_reaction_margin_s"].passed
+    assert ok["min_reaction_margin_s"].value == pytest.approx(margin)
+    bad = judged(max_wind_mps=max(winds) - 0.01, min_reaction_margin_s=margin + 0.01)
+    assert not bad["max_wind_mps"].passed and not bad["min_reaction_margin_s"].passed
+    # both keys reach check_records, and a card with only them is not "empty"
+    crit = _by_name(checks.check_records(card, recs).criteria)
+    assert {"max_wind_mps", "min_reaction_margin_s"} <= set(crit)
+    assert not checks.expect_is_empty(ExpectCard(max_wind_mps=3.0))
+    assert checks.expect_is_empty(ExpectCard())
