@@ -349,6 +349,15 @@ class _Hexarotor(JSBSimAircraft):
         v = self.read_state_floats()
         return np.array(v[9:12]), np.array([g() * _FT for g in self._specific_force])
 
+    def specific_force_floats(self) -> tuple[float, float, float]:
+        """Specific force at the CG, body FRD, m/s^2, as plain floats.
+
+        The same values as :meth:`imu`'s second array, without building arrays (the lockstep
+        SITL reads it every physics frame).
+        """
+        fx, fy, fz = self._specific_force
+        return fx() * _FT, fy() * _FT, fz() * _FT
+
     def state(self) -> AircraftState:
         """Return the truth state, with the six rotor speeds (rad/s, motor order)."""
         v = self.read_state_floats()

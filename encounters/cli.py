@@ -14,6 +14,7 @@ from pathlib import Path
 
 from aircraft.base import AircraftError
 from encounters import batch, checks, rehearsal, render_job, report
+from encounters.autopilots import AUTOPILOTS
 from encounters.errors import VisafeSimError
 
 EXIT_USAGE = 2
@@ -48,8 +49,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--run-index", type=int, default=0, help="run index within the seed (spawn key)")
     run.add_argument("--policy", choices=("nominal", "visafe"), default="visafe")
     run.add_argument("--out", type=Path, help="output directory (default: out/<card>-<policy>-s<seed>)")
-    run.add_argument("--autopilot", choices=("embedded", "ardupilot"), default="embedded",
-                     help="embedded model (default) or ArduPilot SITL through DroneKit")
+    run.add_argument("--autopilot", choices=AUTOPILOTS, default="embedded",
+                     help="embedded model (default), ArduPilot SITL through DroneKit, or "
+                          "ardupilot-lockstep (SITL flying the JSBSim X6 on the loop's clock)")
     run.add_argument("--sitl-bin", type=Path, help="ArduCopter SITL binary (default: $VISAFE_ARDUCOPTER)")
     run.add_argument("--sitl-params", type=Path,
                      help="folder with copter.parm and copter-hexa.parm "

@@ -1,0 +1,555 @@
+"""Lockstep SITL ownship: real ArduCopter flies the JSBSim X6 on the encounter's one clock.
+
+ArduCopter SITL runs with ``--model JSON:127.0.0.1`` (:mod:`sitl.lockstep.process`, isolated
+like :mod:`sitl.ardupilot.process`: private network namespace, MAVLink through a pty relay) and
+:class:`sitl.lockstep.physics.LockstepPhysics` is its physics: SITL's clock moves only when the
+physics answers a frame. The DroneKit adapter of :mod:`sitl.ardupilot.adapter` flies it.
+
+``reset(p_ned, v_ned, yaw, tick)``:
+
+1. (first reset only) SITL starts with home on the ground below the run-up point
+   ``p_ned - v_ned * runup_s``; the physics answers every frame at once in a background thread
+   (SITL flat out) while the adapter connects and waits until armable (parameters, streams:
+   nothing that changes the flight; this part follows wall-clock timing);
+2. from physics time SETUP_START_S (90 s) on everything is lockstep, in the caller's thread, at
+   fixed frames: GUIDED, arm (retried each second while refused), take-off to ``-p_ned[2]``
+   (done when the truth reaches 95 %), a position target at the run-up point with heading
+   ``yaw`` (re-sent each second; done when the truth is within 1 m, 0.5 m/s and 5 deg), a hold
+   of ``settle_s``, then the setpoint ``v_ned`` every 20 ms of physics time until the truth
+   crosses the plane through ``p_ned`` normal to ``v_ned``; that frame is the encounter's
+   ``tick``.
+
+``advance_to(tick)`` steps frames until the physics time reaches ``t0 + (tick - tick0) / 600``
+(the first 800 Hz frame at or after it: see :mod:`sitl.lockstep.physics` for the rate
+choice), so the intruder, perception and CBF of the encounter loop and ArduCopter share one
+clock; a slow perception step holds SITL instead of being outrun. ``send_setpoint`` sends the
+SET_POSITION_TARGET_LOCAL_NED and waits until the relay has handed it to SITL's serial port
+before the physics may step on, so the autopilot reads it at a reproducible autopilot time.
+
+``odometry()`` is the physics' truth (the JSBSim X6 ArduCopter flies), with
+``time_s = tick0 / 600 + (t_physics - t0)``: deterministic, unlike MAVLink telemetry whose
+arrival depends on wall-clock scheduling. ArduCopter's own estimate stays available through
+``adapter.sample()``.
+
+Repeatability: SITL's sensor noise, dataflash log and the saving of the learnt hover throttle
+are off (x6-lockstep.parm), everything that changes the flight happens at fixed frames, and a MAVLink
+message is handed to SITL only while SITL waits for a frame, so SITL reads it at the next frame
+in every run. Measured on E1 (same seed, two runs each, 19:33-19:35 UTC): ViSafe, identical
+trajectories (largest ownship position difference 0.0 m); nominal, 0.0018 m (one run in a few
+still differs by millimetres: some SITL-internal wait is still wall-clock timed). Before the
+fixed-frame set-up and the two parameters: 0.013 m nominal, 0.03-0.18 m ViSafe.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import logging
+import math
+import select
+import struct
+import termios
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import TracebackType
+
+import numpy as np
+
+from aircraft.geodesy import Site
+from aircraft.wind import CALM, Wind
+from sitl.ardupilot.adapter import AdapterTimeouts, DroneKitAdapter
+from sitl.ardupilot.process import SitlConfig, SitlHome, find_default_params, resolve_binary
+from sitl.lockstep.physics import (
+    PHYSICS_RATE_HZ,
+    LockstepError,
+    LockstepPhysics,
+    json_port,
+    open_physics_socket,
+)
+from sitl.lockstep.process import LockstepSitlProcess
+from sitl.ownship import (
+    TICK_HZ,
+    OwnshipFault,
+    OwnshipFaultKind,
+    OwnshipOdometry,
+    VelocitySetpoint,
+)
+
+_LOG = logging.getLogger(__name__)
+
+
+def _tty_inq(fd: int) -> int:
+    """Bytes waiting in a tty's input queue (TIOCINQ); -1 if the fd is unusable."""
+    try:
+        return struct.unpack("i", fcntl.ioctl(fd, termios.TIOCINQ, b"\0\0\0\0"))[0]
+    except OSError:
+        return -1
+
+PROJECT_PARAMS = Path(__file__).resolve().with_name("x6-lockstep.parm")
+"""The project's parameter file for the X6 (applied after ArduPilot's copter + hexa defaults)."""
+
+MODE_NAME = "lockstep"
+"""How the lockstep mode shows in the autopilot string of results."""
+
+
+@dataclass(frozen=True)
+class LockstepOwnshipConfig:
+    """How to run the lockstep SITL ownship.
+
+    Attributes:
+        site: the card's site (origin of the site NED frame).
+        wind: the card's wind, acting on the JSBSim X6.
+        binary: SITL binary (None: ``$VISAFE_ARDUCOPTER``).
+        params_dir: directory with copter.parm and copter-hexa.parm (None: the binary's tree).
+        extra_param_files: more parameter files, after the defaults and PROJECT_PARAMS.
+        instance: SITL instance (MAVLink and JSON ports + 10 * instance).
+        isolation: "auto", "netns" or "loopback" (see :mod:`sitl.ardupilot.process`).
+        stream_hz: LOCAL_POSITION_NED / ATTITUDE rate during the set-up, Hz (>= 24).
+        encounter_stream_hz: the same rates once lockstep starts (odometry is the truth, so
+            telemetry is only for monitoring; a low rate saves CPU), Hz; 0 leaves them.
+        runup_s: run-up time at the encounter speed before the start point, s.
+        settle_s: lockstep hold at the run-up point before the run-up, s.
+        turbulence_seed: JSBSim turbulence seed of the X6.
+        timeouts: the adapter's wait limits (parameter download cut to 5 s of autopilot time:
+            the lockstep needs none of them, and a partial download only logs a warning).
+        frame_wall_timeout_s: wall time without a SITL frame before the run faults, s.
+        sitl_speedup: SITL's ``--speedup``: only a cap (the physics sets the pace), kept high.
+        scratch_root: parent of SITL's per-run scratch directory.
+    """
+
+    site: Site
+    wind: Wind = CALM
+    binary: Path | None = None
+    params_dir: Path | None = None
+    extra_param_files: tuple[Path, ...] = ()
+    instance: int = 0
+    isolation: str = "auto"
+    stream_hz: float = 50.0
+    encounter_stream_hz: float = 10.0
+    runup_s: float = 10.0
+    settle_s: float = 8.0
+    turbulence_seed: int = 0
+    timeouts: AdapterTimeouts = field(default_factory=lambda: AdapterTimeouts(params_ap_s=5.0))
+    frame_wall_timeout_s: float = 10.0
+    sitl_speedup: float = 1000.0
+    scratch_root: Path | None = None
+
+
+SETPOINT_PERIOD_S = 0.02
+"""Setpoint period of the lockstep run-up and hold (the encounter's control rate, 50 Hz), s."""
+SETUP_START_S = 90.0
+"""Physics time at which the lockstep part of the set-up (mode, arm, take-off) starts, s.
+
+Booting to armable, the parameter download and the stream requests (free-running, about
+45-60 s of autopilot time) must be done by then; a slower boot starts at the next multiple of
+SETUP_GRID_S instead (logged)."""
+SETUP_GRID_S = 30.0
+"""Grid of the set-up start after a slow boot, s."""
+COMMAND_STEP_S = 0.5
+"""Physics time stepped after each set-up command before its ack is read, s."""
+CHECK_PERIOD_S = 0.1
+"""Physics time between two checks of the truth during take-off and goto, s."""
+ARM_ATTEMPTS = 30
+"""Arm attempts, one per second of physics time, before ARM_REFUSED."""
+COPTER_MODE_GUIDED = 4
+COPTER_MODE_GUIDED_CMD = 176  # MAV_CMD_DO_SET_MODE
+_CUSTOM_MODE_ENABLED = 1  # MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+_CMD_ARM = 400  # MAV_CMD_COMPONENT_ARM_DISARM
+_CMD_TAKEOFF = 22  # MAV_CMD_NAV_TAKEOFF
+_MAV_RESULT_ACCEPTED = 0
+
+
+class ArduPilotLockstepOwnship:
+    """ArduCopter SITL flying the JSBSim X6 through the JSON backend; an ``Ownship``."""
+
+    def __init__(self, config: LockstepOwnshipConfig) -> None:
+        self.config = config
+        self.binary = resolve_binary(config.binary)
+        self.param_files = (find_default_params(self.binary, config.params_dir)
+                            + (PROJECT_PARAMS,) + tuple(config.extra_param_files))
+        self.process: LockstepSitlProcess | None = None
+        self.adapter: DroneKitAdapter | None = None
+        self.physics: LockstepPhysics | None = None
+        self._t0: float | None = None
+        self._frame0 = 0
+        self._tick0 = 0
+        self._closed = False
+        self._version: str | None = None
+        self.setup_wall_s = 0.0
+        """Wall time of the free-running part of the set-up (boot to armable), s."""
+        self._wall0 = 0.0
+        self.ack_extra_frames = 0
+        """Frames stepped while waiting for a set-up command's ack (0 in a repeatable run)."""
+        self.setup_frames: list[int] = []
+        """Frame counts at the set-up milestones (command sent, take-off, goto, run-up)."""
+        self.setup_states: list[tuple[float, ...]] = []
+        """The truth (12 floats, see LockstepPhysics.truth) at those milestones."""
+        self.lockstep_start_s: float | None = None
+        """Physics time the lockstep set-up started at, s."""
+        self._acks: list[tuple[int, int]] = []
+        self._spt_len: int | None = None
+
+    # -- context manager
+
+    def __enter__(self) -> ArduPilotLockstepOwnship:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()
+
+    # -- protocol
+
+    @property
+    def autopilot_version(self) -> str:
+        """Firmware string plus the mode: 'ArduCopter V4.7.0-dev (...) lockstep JSON 800 Hz'."""
+        if self.adapter is not None:
+            self._version = self.adapter.version
+        base = self._version
+        if base is None and self.process is not None:
+            base = self.process.banner()
+        return f"{base or 'ArduCopter SITL (not started)'} {MODE_NAME} JSON {PHYSICS_RATE_HZ} Hz"
+
+    def _process_check(self) -> str | None:
+        proc = self.process
+        if proc is None or proc.running():
+            return None
+        tail = " | ".join(proc.output()[-3:])
+        return f"SITL exited (code {proc.returncode}){': ' + tail if tail else ''}"
+
+    def _start(self, p_home_ned: np.ndarray, yaw_rad: float, height_m: float) -> None:
+        cfg = self.config
+        home_ned = np.array([p_home_ned[0], p_home_ned[1], 0.0])
+        lat, lon, _ = cfg.site.ned_to_geodetic(home_ned)
+        home = SitlHome(lat, lon, cfg.site.alt_m, math.degrees(yaw_rad) % 360.0)
+        physics = LockstepPhysics(cfg.site, cfg.wind, home_ned, yaw_rad,
+                                  turbulence_seed=cfg.turbulence_seed)
+        self.physics = physics
+        process: LockstepSitlProcess | None = None
+
+        def on_spawn(pid: int) -> None:
+            assert process is not None
+            netns_pid = pid if process.isolation == "netns" else None
+            physics.attach(open_physics_socket(json_port(cfg.instance), netns_pid))
+            physics.start_free_run()
+
+        process = LockstepSitlProcess(SitlConfig(
+            binary=self.binary, param_files=self.param_files, home=home,
+            instance=cfg.instance, speedup=cfg.sitl_speedup, isolation=cfg.isolation,
+            scratch_root=cfg.scratch_root), on_spawn)
+        self.process = process
+        process.start()
+        exposed = process.exposed_sockets()
+        if exposed:
+            _LOG.warning("SITL sockets reachable beyond this machine: %s", exposed)
+        self.adapter = DroneKitAdapter(process.connection_string, cfg.site,
+                                       stream_hz=cfg.stream_hz, timeouts=cfg.timeouts,
+                                       process_check=self._process_check)
+        self.adapter.connect()  # armable, parameters, streams: no effect on the flight
+        self.adapter.resolve_origin()
+        vehicle = self.adapter.vehicle
+        assert vehicle is not None
+        vehicle.add_message_listener("COMMAND_ACK", self._on_ack)
+        self._set_encounter_streams()
+        physics.stop_free_run()
+        # lockstep from a fixed physics time on: mode, arm, take-off at fixed frames
+        start = max(SETUP_START_S, math.ceil((physics.time_s + 1.0) / SETUP_GRID_S) * SETUP_GRID_S)
+        if start != SETUP_START_S:
+            _LOG.warning("lockstep set-up starts at %.0f s, not %.0f s (slow boot): this run "
+                         "will not repeat another bit for bit", start, SETUP_START_S)
+        self.lockstep_start_s = start
+        self._step_for(start - physics.time_s)
+        self.setup_wall_s = time.monotonic() - self._wall0
+        self._lockstep_command(COPTER_MODE_GUIDED_CMD, (_CUSTOM_MODE_ENABLED, COPTER_MODE_GUIDED),
+                               "mode GUIDED", OwnshipFaultKind.MODE_REFUSED)
+        for _ in range(ARM_ATTEMPTS):
+            if self._lockstep_command(_CMD_ARM, (1,), "arm", OwnshipFaultKind.ARM_REFUSED,
+                                      refused_ok=True) == _MAV_RESULT_ACCEPTED:
+                break
+            self._step_for(1.0)  # not armable yet: try again a second later (physics time)
+        else:
+            raise OwnshipFault(OwnshipFaultKind.ARM_REFUSED,
+                               f"autopilot refused to arm {ARM_ATTEMPTS} times"
+                               + self._recent_text())
+        self._lockstep_command(_CMD_TAKEOFF, (0, 0, 0, 0, 0, 0, height_m), "takeoff",
+                               OwnshipFaultKind.MODE_REFUSED)
+        limit = physics.time_s + self.config.timeouts.takeoff_ap_s
+        while -physics.truth()[2] < 0.95 * height_m:
+            if physics.time_s > limit:
+                raise OwnshipFault(OwnshipFaultKind.STALE_STATE,
+                                   f"take-off to {height_m:g} m: not within "
+                                   f"{self.config.timeouts.takeoff_ap_s:g} s" + self._recent_text())
+            self._step_for(CHECK_PERIOD_S)
+
+    def _milestone(self) -> None:
+        assert self.physics is not None
+        self.setup_frames.append(self.physics.frames)
+        self.setup_states.append(self.physics.truth())
+
+    def _recent_text(self) -> str:
+        texts = self.adapter.statustexts()[-3:] if self.adapter is not None else []
+        return f" (autopilot said: {' | '.join(texts)})" if texts else ""
+
+    def _set_encounter_streams(self) -> None:
+        """Lower LOCAL_POSITION_NED / ATTITUDE to encounter_stream_hz (needs SITL running)."""
+        if self.config.encounter_stream_hz > 0 and self.adapter is not None:
+            from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+            for msg_id in (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+                           mavlink.MAVLINK_MSG_ID_ATTITUDE):
+                self.adapter.set_message_interval(msg_id, self.config.encounter_stream_hz)
+
+    def _on_ack(self, _vehicle: object, _name: str, msg: object) -> None:
+        self._acks.append((int(msg.command), int(msg.result)))  # type: ignore[attr-defined]
+
+    def _lockstep_command(self, command: int, params: tuple[float, ...], what: str,
+                          kind: OwnshipFaultKind, refused_ok: bool = False) -> int:
+        """COMMAND_LONG at this frame, COMMAND_STEP_S of physics, then its COMMAND_ACK result.
+
+        The command reaches SITL at this frame and the physics then steps a fixed time, so the
+        autopilot acts at the same autopilot time in every run; the ack is then awaited in
+        wall time with SITL held (it was sent during those steps), stepping one more frame
+        only if it is still in SITL's output buffer after 2 s.
+
+        Raises:
+            OwnshipFault: no ack, or (unless refused_ok) not MAV_RESULT_ACCEPTED.
+        """
+        adapter, physics = self.adapter, self.physics
+        assert adapter is not None and physics is not None and adapter.vehicle is not None
+        vehicle = adapter.vehicle
+        target = int(getattr(adapter, "_target_system", 1))
+        p7 = (tuple(float(x) for x in params) + (0.0,) * 7)[:7]
+        msg = vehicle.message_factory.command_long_encode(target, 1, command, 0, *p7)
+        seen = len(self._acks)
+        self._milestone()
+        self._deliver(lambda: vehicle.send_mavlink(msg), len(msg.pack(vehicle.message_factory)))
+        self._step_for(COMMAND_STEP_S)
+        for _ in range(20):
+            deadline = time.monotonic() + 2.0
+            while time.monotonic() < deadline:
+                for cmd, result in self._acks[seen:]:
+                    if cmd == command:
+                        if result != _MAV_RESULT_ACCEPTED and not refused_ok:
+                            raise OwnshipFault(kind, f"autopilot refused {what} (MAV_RESULT "
+                                               f"{result})" + self._recent_text())
+                        return result
+                why = self._process_check()
+                if why:
+                    raise OwnshipFault(OwnshipFaultKind.PROCESS_EXITED, why)
+                time.sleep(0.005)
+            self._step_for(physics.dt_s)
+            self.ack_extra_frames += 1
+        raise OwnshipFault(kind, f"{what}: no COMMAND_ACK" + self._recent_text())
+
+    def _lockstep_goto(self, p_ned: np.ndarray, yaw_rad: float) -> None:
+        """Fly to a site-NED position and heading in lockstep; settled by the truth.
+
+        The position target is re-sent every second of physics time; settled means within
+        1 m, below 0.5 m/s and within 5 deg of the heading (as the adapter's goto).
+        """
+        adapter, physics = self.adapter, self.physics
+        assert adapter is not None and physics is not None
+        target = np.asarray(p_ned, dtype=float)
+        s = physics.truth()
+        limit = physics.time_s + self.config.timeouts.goto_ap_s + float(
+            np.linalg.norm(np.array(s[0:3]) - target)) / 2.0
+        next_send = physics.time_s
+        while True:
+            if physics.time_s >= next_send:
+                self._deliver(lambda: adapter.send_position(target, yaw_rad), self._target_len())
+                next_send += 1.0
+            self._step_for(CHECK_PERIOD_S)
+            s = physics.truth()
+            dyaw = (s[8] - yaw_rad + math.pi) % (2 * math.pi) - math.pi
+            if (math.dist(s[0:3], target) < 1.0 and math.hypot(*s[3:6]) < 0.5
+                    and abs(dyaw) < math.radians(5.0)):
+                return
+            if physics.time_s > limit:
+                raise OwnshipFault(OwnshipFaultKind.STALE_STATE,
+                                   f"reaching {np.round(target, 1).tolist()}: not within "
+                                   f"{limit:.0f} s of physics time" + self._recent_text())
+
+    def reset(self, p_ned: np.ndarray, v_ned: np.ndarray, yaw_rad: float, tick: int) -> None:
+        """Fly to p_ned (3,) m at v_ned (3,) m/s, heading yaw_rad; that moment is tick."""
+        if self._closed:
+            raise OwnshipFault(OwnshipFaultKind.PROCESS_EXITED, "this ownship was closed")
+        p = np.asarray(p_ned, dtype=float)
+        v = np.asarray(v_ned, dtype=float)
+        speed = float(np.linalg.norm(v))
+        p_run = p - v * self.config.runup_s if speed >= 0.5 else p.copy()
+        try:
+            self._wall0 = time.monotonic()
+            if self.adapter is None:
+                self._start(p_run, yaw_rad, height_m=-float(p_run[2]))
+            assert self.adapter is not None and self.physics is not None
+            self._milestone()
+            self._lockstep_goto(p_run, yaw_rad)
+            self._milestone()
+            # lockstep from here: hold, then run up to the start plane
+            self._hold(p_run, yaw_rad, self.config.settle_s)
+            self._milestone()
+            if speed >= 0.5:
+                self._run_up(p, v)
+            self._milestone()
+            self._frame0 = self.physics.frames
+            self._t0 = self.physics.time_s
+            self._tick0 = tick
+        except LockstepError as err:
+            self.close()
+            raise self._fault(err) from err
+        except BaseException:  # a fault, Ctrl-C or a bug: never leave SITL running
+            self.close()
+            raise
+
+    def _fault(self, err: LockstepError) -> OwnshipFault:
+        why = self._process_check()
+        if why is not None:
+            return OwnshipFault(OwnshipFaultKind.PROCESS_EXITED, why)
+        return OwnshipFault(OwnshipFaultKind.LINK_LOST, f"lockstep physics: {err}")
+
+    def _step_for(self, seconds: float) -> None:
+        assert self.physics is not None
+        self.physics.run_until(self.physics.time_s + seconds,
+                               self.config.frame_wall_timeout_s, self._process_check)
+
+    def _hold(self, p_ned: np.ndarray, yaw_rad: float, seconds: float) -> None:
+        """Hold a position target for seconds of physics time (lockstep)."""
+        assert self.adapter is not None
+        self._deliver(lambda: self.adapter.send_position(p_ned, yaw_rad),  # type: ignore[union-attr]
+                      self._target_len())
+        self._step_for(seconds)
+
+    def _run_up(self, p: np.ndarray, v: np.ndarray) -> None:
+        """Stream v (lockstep) until the truth crosses the start plane (stops at that frame)."""
+        physics = self.physics
+        assert physics is not None
+        v_hat = v / float(np.linalg.norm(v))
+        setpoint = VelocitySetpoint(v_ned=v.copy(), yaw_rate_rad_s=0.0)
+        t_limit = physics.time_s + 3.0 * self.config.runup_s + 20.0
+        frames_per_setpoint = round(SETPOINT_PERIOD_S * physics.rate_hz)
+        n = 0
+        while True:
+            if n % frames_per_setpoint == 0:
+                self._send(setpoint)
+            self._step_for(physics.dt_s)
+            n += 1
+            s = physics.truth()
+            if (s[0] - p[0]) * v_hat[0] + (s[1] - p[1]) * v_hat[1] + (s[2] - p[2]) * v_hat[2] >= 0:
+                return
+            if physics.time_s > t_limit:
+                raise OwnshipFault(OwnshipFaultKind.STALE_STATE,
+                                   "run-up did not reach the start point in time")
+
+    def _target_len(self) -> int:
+        """Bytes of one SET_POSITION_TARGET_LOCAL_NED on this link.
+
+        Constant: its last byte (the frame) is never zero, so MAVLink 2 never truncates it.
+        """
+        if self._spt_len is None:
+            vehicle = self.adapter.vehicle if self.adapter is not None else None
+            if vehicle is None:
+                return 1
+            mav = vehicle.message_factory
+            msg = mav.set_position_target_local_ned_encode(0, 1, 1, 1, 1479, 0, 0, 0, 1, 1, 1,
+                                                           0, 0, 0, 0, 1)
+            self._spt_len = len(msg.pack(mav))
+        return self._spt_len
+
+    def _deliver(self, send: Callable[[], None], nbytes: int) -> None:
+        """Send a MAVLink message of nbytes (send()) so that SITL reads it at a reproducible frame.
+
+        Waits until SITL is blocked on the physics (its next frame queued), sends, then waits
+        until the bytes are in SITL's serial input: in "netns" isolation, until the input queue
+        of the pty slave (TIOCINQ) has grown by nbytes, after the relay of
+        :mod:`sitl.ardupilot.process` copied them (a heartbeat DroneKit sends meanwhile is
+        shorter, so it cannot end the wait early); in "loopback" isolation, until DroneKit's
+        output queue has drained (plus 0.5 ms for its writer thread). SITL then reads them when
+        the next frame is answered.
+        """
+        physics, process = self.physics, self.process
+        if physics is not None:
+            physics.wait_sitl_waiting(1.0)
+        pty = getattr(process, "_pty_fds", None)  # (master, slave) of SitlProcess's netns pty
+        slave = pty[1] if pty else None
+        queued_before = _tty_inq(slave) if slave is not None else 0
+        send()
+        deadline = time.monotonic() + 0.5
+        if slave is not None:
+            if queued_before == 0:  # the usual case: readable = (some) bytes arrived
+                select.select([slave], [], [], 0.5)
+            while _tty_inq(slave) < queued_before + nbytes and time.monotonic() < deadline:
+                time.sleep(0.00002)
+            return
+        vehicle = self.adapter.vehicle if self.adapter is not None else None
+        queue = getattr(getattr(vehicle, "_handler", None), "out_queue", None)
+        while queue is not None and not queue.empty() and time.monotonic() < deadline:
+            time.sleep(0.00005)
+        time.sleep(0.0005)
+
+    def _send(self, setpoint: VelocitySetpoint) -> None:
+        adapter = self.adapter
+        if adapter is None:
+            raise OwnshipFault(OwnshipFaultKind.LINK_LOST, "the lockstep ownship is not running")
+        self._deliver(lambda: adapter.send_velocity(setpoint), self._target_len())
+
+    def send_setpoint(self, setpoint: VelocitySetpoint, tick: int) -> None:
+        """Send a velocity + yaw-rate setpoint; it reaches SITL before the physics steps on."""
+        try:
+            self._send(setpoint)
+        except OwnshipFault:
+            self.close()
+            raise
+
+    def _frame_for(self, tick: int, rate_hz: int) -> int:
+        """The first physics frame at or after the tick (exact integer arithmetic)."""
+        if self._t0 is None:
+            raise OwnshipFault(OwnshipFaultKind.STALE_STATE, "reset() was not called")
+        return self._frame0 + -(-(tick - self._tick0) * rate_hz // TICK_HZ)
+
+    def advance_to(self, tick: int) -> None:
+        """Step the lockstep physics (and so SITL) until its time reaches the tick."""
+        if self.physics is None or self._closed:
+            raise OwnshipFault(OwnshipFaultKind.LINK_LOST, "the lockstep ownship is not running")
+        try:
+            self.physics.run_to_frame(self._frame_for(tick, self.physics.rate_hz),
+                                      self.config.frame_wall_timeout_s, self._process_check)
+        except LockstepError as err:
+            fault = self._fault(err)
+            self.close()
+            raise fault from err
+
+    def odometry(self) -> OwnshipOdometry:
+        """The X6's truth at the current physics time; time_s on the encounter clock."""
+        if self.physics is None or self._t0 is None:
+            raise OwnshipFault(OwnshipFaultKind.STALE_STATE, "the lockstep ownship is not running")
+        s = self.physics.truth()
+        return OwnshipOdometry(
+            time_s=self._tick0 / TICK_HZ + (self.physics.time_s - self._t0),
+            p_ned=np.array(s[0:3]), v_ned=np.array(s[3:6]), euler_rad=np.array(s[6:9]),
+            omega_body=np.array(s[9:12]))
+
+    @property
+    def physics_time_s(self) -> float | None:
+        """The lockstep clock (physics = SITL time since SITL started), s."""
+        return None if self.physics is None else self.physics.time_s
+
+    def close(self) -> None:
+        """Close the link, stop SITL and the physics; idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        adapter, self.adapter = self.adapter, None
+        if adapter is not None:
+            self._version = adapter.version
+        if self.physics is not None:
+            # keep answering while DroneKit closes, so SITL is not stuck mid-frame
+            with contextlib.suppress(LockstepError):
+                self.physics.start_free_run()
+        if adapter is not None:
+            adapter.close()
+        if self.process is not None:
+            self.process.stop()
+        if self.physics is not None:
+            self.physics.close()
