@@ -6,8 +6,9 @@ Inputs are recorded from a head-on encounter (ownship 10 m/s North, hexarotor cl
 forward cameras at 8 Hz) and replayed in order at the 24 Hz fusion rate through a fresh
 tracker. Two of three fusion steps receive no image track (the detector runs at 8 Hz);
 the third receives one per camera that saw the intruder (two in the cameras' overlap).
-Rows: the median over all calls (the goal < 100 us applies to it), over calls with image
-tracks, over prediction-only calls, and the surrogate's cost per 24 Hz step.
+Rows: the median over all calls, over calls with image tracks (the goal < 100 us applies to
+these, the expensive ones: unprojection, association and both Kalman updates per image
+track), over prediction-only calls, and the surrogate's cost per 24 Hz step.
 """
 
 from __future__ import annotations
@@ -88,11 +89,10 @@ def run(quick: bool) -> list[dict]:
     p90 = statistics.quantiles(every, n=10)[-1] * 1e6
     return [
         {
-            "benchmark": "fusion update (2 cameras, 1 intruder)",
+            "benchmark": "fusion update (2 cameras, 1 intruder), all calls",
             "value": us(every),
             "unit": "us",
-            "note": f"wall, median of {len(every)} calls at 24 Hz, p90 {p90:.0f} us; "
-            f"goal < 100 us ({load})",
+            "note": f"wall, median of {len(every)} calls at 24 Hz, p90 {p90:.0f} us ({load})",
         },
         {
             "benchmark": "fusion update, CPU time",
@@ -105,7 +105,7 @@ def run(quick: bool) -> list[dict]:
             "value": us(wall[True]),
             "unit": "us",
             "note": f"wall, median of {len(wall[True])} calls, {n_its / n_with:.2f} image "
-            f"tracks per call; CPU time {us(cpu[True]):.0f} us",
+            f"tracks per call; CPU time {us(cpu[True]):.0f} us; goal < 100 us",
         },
         {
             "benchmark": "fusion update, prediction only",
@@ -119,6 +119,13 @@ def run(quick: bool) -> list[dict]:
             "value": us(sp_times),
             "unit": "us",
             "note": f"wall, median of {len(sp_times)} 24 Hz steps (captures at 8 Hz)",
+        },
+        {
+            "benchmark": "surrogate capture (2 cameras, 1 intruder)",
+            "value": us(sp_times[::3]),
+            "unit": "us",
+            "note": f"wall, median of the {len(sp_times[::3])} steps that capture a frame "
+            "(views, draws, image tracks, false alarms)",
         },
     ]
 

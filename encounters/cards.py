@@ -139,6 +139,10 @@ class PerceptionCard:
     cameras: tuple[int, ...] = field(default=(2, 3), metadata={"lo": 0, "hi": 5})
     max_range_m: float = _f(0.0, 0.0, 20000.0, doc="truth mode's range; 0 = d_max = 163.2 l")
     camera_pitch_deg: float = _f(25.0, -90.0, 90.0, doc="rig tilt up from the body x axis")
+    # rendered mode: false (default) renders and detects only the cameras that may see an
+    # intruder, drawing the others' false alarms from the calibrated surrogate (see
+    # encounters.perception.rendered); true renders every active camera at every frame
+    render_unseen_cameras: bool = False
 
 
 @dataclass(frozen=True)
@@ -325,6 +329,10 @@ def _convert(tp: Any, meta: Mapping[str, Any], value: Any, source: str, key: str
         choices = meta.get("choices")
         if choices and value not in choices:
             raise CardError(source, key, f"{value!r} is not allowed; allowed: {', '.join(choices)}")
+        return value
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise CardError(source, key, f"expected true or false, got {value!r}")
         return value
     if tp in (int, float):
         number = _check_number(value, meta, source, key, tp is int)

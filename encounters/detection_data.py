@@ -432,3 +432,53 @@ def eval_sequences(
                                 fr.labels[0] if fr.labels else None, geo.platform, weather)
     finally:
         svc.close()
+
+
+EVAL_CACHE_VERSION = 1
+"""Bumped when :func:`eval_sequences` changes what it renders (invalidates cached frames)."""
+
+
+def eval_sequences_cached(
+    weather: str,
+    scene_seed: int,
+    n_sequences: int,
+    frames_per_sequence: int,
+    seed: int,
+    cache_dir: Path | None = None,
+) -> Iterator[EvalFrame]:
+    """:func:`eval_sequences` (default distributions), rendered once and cached on disk.
+
+    With ``cache_dir`` None it renders without caching. Otherwise the frames of one call
+    go to ``eval-<key>.npy`` (images, (N, H, W) uint8) and ``eval-<key>.pkl`` (the frames'
+    metadata and labels) in ``cache_dir``, the key hashing the arguments and
+    :data:`EVAL_CACHE_VERSION`; a later call with the same arguments reads them back
+    (the evaluation of new weights then costs no rendering).
+    """
+    import pickle
+    from dataclasses import replace as _replace
+
+    if cache_dir is None:
+        yield from eval_sequences(weather, scene_seed, n_sequences, frames_per_sequence, seed)
+        return
+    cache = Path(cache_dir)
+    key = hashlib.sha1(json.dumps(
+        [EVAL_CACHE_VERSION, weather, int(scene_seed), int(n_sequences),
+         int(frames_per_sequence), int(seed)]).encode()).hexdigest()[:12]
+    img_path, meta_path = cache / f"eval-{key}.npy", cache / f"eval-{key}.pkl"
+    if img_path.is_file() and meta_path.is_file():
+        images = np.load(img_path, mmap_mode="r")
+        metas = pickle.loads(meta_path.read_bytes())
+        for n, meta in enumerate(metas):
+            yield _replace(meta, image=np.ascontiguousarray(images[n]))
+        return
+    cache.mkdir(parents=True, exist_ok=True)
+    imgs, metas = [], []
+    for fr in eval_sequences(weather, scene_seed, n_sequences, frames_per_sequence, seed):
+        imgs.append(fr.image)
+        metas.append(_replace(fr, image=np.zeros((0, 0), np.uint8)))
+        yield fr
+    tmp_i, tmp_m = img_path.with_suffix(".tmp.npy"), meta_path.with_suffix(".tmp.pkl")
+    np.save(tmp_i, np.stack(imgs))
+    tmp_m.write_bytes(pickle.dumps(metas))
+    tmp_i.rename(img_path)
+    tmp_m.rename(meta_path)

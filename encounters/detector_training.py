@@ -40,7 +40,7 @@ from encounters.detection_data import (
     TrainingSetConfig,
     build_training_set,
     check_weather,
-    eval_sequences,
+    eval_sequences_cached,
 )
 from renderer.weather import PRESET_NAMES
 
@@ -70,6 +70,14 @@ class TrainConfig:
         widths: detector widths (see :class:`~visafe.detection.model.HeatmapDetector`).
         classifier_steps: classifier optimisation steps.
         classifier_width: classifier width.
+        classifier_large_weight: sampling weight of the positives of targets of at least
+            :data:`LARGE_TARGET_PX` (near targets: rarer in the crops, and the ones whose
+            miss matters most), relative to the other samples; 1 = uniform draws.
+        classifier_cosine_lr: cosine decay of the classifier's learning rate (else constant).
+        The defaults are the recipe of the shipped weights (with ``--alignment similarity``);
+        the evening retrain of 2026-12-13 (not shipped, see airtrack.json) used
+        ``--pairs-per-preset 200 --classifier-steps 3000 --classifier-width 16
+        --classifier-large-weight 3 --classifier-cosine-lr``.
         time_budget_s: wall-time budget of the detector's optimisation, s.
         threads: torch CPU threads.
         device: torch device ("cpu" or "cuda").
@@ -84,6 +92,8 @@ class TrainConfig:
     widths: tuple[int, int, int] = (8, 16, 32)
     classifier_steps: int = 800
     classifier_width: int = 8
+    classifier_large_weight: float = 1.0
+    classifier_cosine_lr: bool = False
     time_budget_s: float = 1200.0
     threads: int = 1
     device: str = "cpu"
@@ -206,11 +216,15 @@ def detector_loss(
     return total, parts
 
 
+LARGE_TARGET_PX = 20.0
+"""Targets at least this size (f l / d, px) are up-weighted in the classifier's training."""
+
+
 def _classifier_samples(
     net: HeatmapDetector, data: _Data, idx: np.ndarray, rng: np.random.Generator,
     device: str,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Crops (N, 2, 32, 32) and labels (N,) for the classifier from crops ``idx``."""
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Crops (N, 2, 32, 32), labels (N,) and target size (N,) px (NaN: negative)."""
     import torch
 
     from visafe.detection.classifier import crop_side_px, extract_crops
@@ -218,6 +232,7 @@ def _classifier_samples(
 
     xs: list[np.ndarray] = []
     ys: list[float] = []
+    sz: list[float] = []
     fused = net.fused().to(device)
     for i in idx:
         x = data.normalized(int(i))
@@ -248,7 +263,9 @@ def _classifier_samples(
         if centers:
             xs.append(extract_crops(x, np.array(centers), np.array(sides)))
             ys.extend(labels)
-    return np.concatenate(xs), np.asarray(ys, np.float32)
+            s_t = float(data.size_px[i]) if c_t is not None else math.nan
+            sz.extend(s_t if lab > 0.5 else math.nan for lab in labels)
+    return np.concatenate(xs), np.asarray(ys, np.float32), np.asarray(sz, np.float32)
 
 
 def _validate_pipeline(net: HeatmapDetector, clf: Any, data: _Data, heat_thr: float,
@@ -356,16 +373,26 @@ def train(
     net_cpu = net.to("cpu")
     # ------------------------------------------------------------------ classifier
     t1 = time.time()
-    cx, cy = _classifier_samples(net_cpu, data, data.train, rng, "cpu")
-    vx, vy = _classifier_samples(net_cpu, data, data.val, rng, "cpu")
+    cx, cy, cs = _classifier_samples(net_cpu, data, data.train, rng, "cpu")
+    vx, vy, vs = _classifier_samples(net_cpu, data, data.val, rng, "cpu")
     log(f"classifier: {len(cy)} samples ({int(cy.sum())} positive), {len(vy)} validation")
     clf = CropClassifier(config.classifier_width)
     copt = torch.optim.Adam(clf.parameters(), lr=2e-3)
     pos_w = torch.tensor(max(1.0, float((1 - cy).sum() / max(cy.sum(), 1.0))) ** 0.5)
     bce = nn.BCEWithLogitsLoss(pos_weight=pos_w)
     cxt, cyt = torch.from_numpy(cx), torch.from_numpy(cy)
+    w_s = np.where((cy > 0.5) & (np.nan_to_num(cs, nan=0.0) >= LARGE_TARGET_PX),
+                   config.classifier_large_weight, 1.0)
+    cdf = np.cumsum(w_s) / w_s.sum()
     for s in range(config.classifier_steps):
-        b = torch.from_numpy(rng.integers(0, len(cy), 96))
+        if config.classifier_cosine_lr:
+            for gparam in copt.param_groups:
+                gparam["lr"] = 2e-3 * (0.05 + 0.95 * 0.5 * (1.0 + math.cos(
+                    math.pi * s / config.classifier_steps)))
+        if config.classifier_large_weight == 1.0:  # the shipped weights' recipe: uniform draws
+            b = torch.from_numpy(rng.integers(0, len(cy), 96))
+        else:
+            b = torch.from_numpy(np.minimum(np.searchsorted(cdf, rng.random(96)), len(cy) - 1))
         xb = cxt[b]
         if rng.random() < 0.5:
             xb = torch.flip(xb, dims=[3])
@@ -385,6 +412,11 @@ def train(
             ((vp >= thr) & (vy < 0.5)).sum() / max((vy < 0.5).sum(), 1)
         ),
         "classifier_val_samples": len(vy),
+        "classifier_val_recall_per_size_px": {
+            f"{lo:g}-{hi:g}": _rate(int(((vp >= thr) & (vy > 0.5) & (vs >= lo) & (vs < hi)).sum()),
+                                    int(((vy > 0.5) & (vs >= lo) & (vs < hi)).sum()))
+            for lo, hi in ((0, 5), (5, 10), (10, 20), (20, 40), (40, math.inf))
+        },
     }
     t_clf = time.time() - t1
     val.update(_validate_pipeline(net_cpu, clf, data, DetectorConfig().heat_threshold, thr))
@@ -584,11 +616,13 @@ RECORD_HEAT_THRESHOLD = 0.1
 
 
 def record_evaluation(
-    detector: AirTrackDetector, config: EvalConfig, log: Log = print
+    detector: AirTrackDetector, config: EvalConfig, log: Log = print,
+    frame_cache: Path | None = None,
 ) -> list[RawFrame]:
     """Render the held-out sequences and record the detector's candidates frame by frame.
 
-    A camera's first frame of a sequence yields no pair and is not recorded.
+    A camera's first frame of a sequence yields no pair and is not recorded. With
+    ``frame_cache`` the rendered frames are cached there (and reused when present).
     """
     from dataclasses import replace as _replace
 
@@ -607,8 +641,9 @@ def record_evaluation(
                 config.clear_factor if weather in CLEAR_PRESETS else 1
             )
             prev = None
-            for fr in eval_sequences(weather, config.scene_seed, n_seq,
-                                     config.frames_per_sequence, config.seed):
+            for fr in eval_sequences_cached(weather, config.scene_seed, n_seq,
+                                            config.frames_per_sequence, config.seed,
+                                            frame_cache):
                 if fr.index > 0 and prev is not None:
                     al, cand, prob, _ = detector.detect_pair(prev, fr.image)
                     meta = _replace(fr, image=np.zeros((0, 0), np.uint8))
@@ -622,6 +657,7 @@ def record_evaluation(
 
 def replay(raws: Sequence[RawFrame], config: DetectorConfig) -> list[FrameRecord]:
     """Score recorded frames at ``config``'s thresholds (classifier, heatmap, tracker)."""
+    from visafe.detection.detector import select_detections
     from visafe.detection.tracker import ImageTracker
 
     out = []
@@ -630,9 +666,7 @@ def replay(raws: Sequence[RawFrame], config: DetectorConfig) -> list[FrameRecord
         if tracker is None or rf.frame.index == 1:
             tracker = ImageTracker(config.tracker)
         c = rf.candidates
-        keep = (c.score >= config.heat_threshold) & (
-            rf.classifier_prob >= config.classifier_threshold
-        )
+        keep = select_detections(c, rf.classifier_prob, config)
         k = c.take(keep)
         conf = np.sqrt(k.score * rf.classifier_prob[keep])
         dets = tracker.update(k.center_px, k.prev_center_px, k.box_wh_px, conf, k.range_m,
@@ -675,6 +709,8 @@ def _binned(records: Sequence[FrameRecord], key: str, edges: Sequence[float], mi
 
 
 def _false_tracks(records: Sequence[FrameRecord]) -> dict[str, Any]:
+    from scipy.stats import chi2
+
     ids = {(r.weather, r.sequence, t) for r in records for t in r.false_track_ids}
     outputs = sum(len(r.false_track_ids) for r in records)
     n = len(records)
@@ -686,8 +722,9 @@ def _false_tracks(records: Sequence[FrameRecord]) -> dict[str, Any]:
         "false_track_outputs": outputs,
         "false_track_outputs_per_frame": _rate(outputs, n),
         "hfar_per_camera_hour": (len(ids) / hours) if hours > 0 else None,
+        # one-sided 95 % Poisson upper bound on the count (3.0 for none seen)
         "hfar_upper95_per_camera_hour": (
-            (3.0 if not ids else len(ids) + 1.96 * math.sqrt(len(ids)) + 1.0) / hours
+            float(chi2.ppf(0.95, 2 * len(ids) + 2)) / 2.0 / hours
         ) if hours > 0 else None,
     }
 
@@ -732,13 +769,108 @@ def _fit_logistic(size: np.ndarray, hit: np.ndarray, scale: float | None = None,
             "n": len(s)}
 
 
+TABLE_SIZE_EDGES_PX = (0.0, 2.0, 3.0, 4.0, 5.0, 7.0, 10.0, 14.0, 20.0, 30.0, 40.0, 60.0, math.inf)
+"""Size bins of the surrogate's probability-of-track table, px."""
+TABLE_WEATHER_SPLIT_PX = 7.0
+TABLE_SMOOTHING = 0.1
+"""Penalty on the logit difference of neighbouring size bins (a sparse bin leans on its
+neighbours; a bin of many frames follows its own)."""
+TABLE_MIN_WEATHER_FRAMES = 10
+"""A (preset, size class) with fewer frames gets no offset."""
+
+
+def fit_track_table(
+    records: Sequence[FrameRecord], weather: Sequence[str]
+) -> tuple[Any, dict[str, Any]]:
+    """Fit the surrogate's binned probability of track to the P(track) frames ``records``.
+
+    P_i = sigmoid(a[h_i, b_i] + c[w_i, k_i]) (h horizon, b size bin, w preset, k size class
+    below / at or above :data:`TABLE_WEATHER_SPLIT_PX`), a logistic regression on these
+    indicators (maximum likelihood, a weak ridge on c and a weak smoothing of a across
+    neighbouring bins, :data:`TABLE_SMOOTHING`): its fit reproduces the
+    tracked frames of every (horizon, size bin) cell and every (preset, size class), whatever
+    the shape of the curve (it need not rise with size). Returns the table and the measured
+    samples (size, horizon, preset, tracked) that the test of the surrogate replays.
+    """
+    from scipy.optimize import minimize
+
+    from encounters.perception.surrogate import TrackProbabilityTable
+
+    edges = np.asarray(TABLE_SIZE_EDGES_PX)
+    nb = len(edges) - 1
+    names = list(dict.fromkeys([*weather, *(r.weather for r in records)]))
+    nw = len(names)
+    s = np.array([r.size_px for r in records], float)
+    y = np.array([r.tracked for r in records], float)
+    h = np.array([r.above for r in records], int)
+    b = np.clip(np.searchsorted(edges, s, side="right") - 1, 0, nb - 1)
+    w = np.array([names.index(r.weather) for r in records], int)
+    cell = h * nb + b
+    grp = w * 2 + (s >= TABLE_WEATHER_SPLIT_PX).astype(int)
+    n_grp = np.bincount(grp, minlength=2 * nw)
+    use_grp = n_grp >= TABLE_MIN_WEATHER_FRAMES
+    ridge_a, ridge_c, lam = 1e-3, 0.5, TABLE_SMOOTHING
+
+    def nll(th: np.ndarray) -> tuple[float, np.ndarray]:
+        a, c = th[: 2 * nb], np.where(use_grp, th[2 * nb :], 0.0)
+        z = a[cell] + c[grp]
+        p = 1.0 / (1.0 + np.exp(-z))
+        d = np.diff(a.reshape(2, nb), axis=1)
+        val = float(np.sum(np.logaddexp(0.0, z) - y * z) + ridge_a * np.sum(a**2)
+                    + ridge_c * np.sum(c**2) + lam * np.sum(d**2))
+        r = p - y
+        ga = np.bincount(cell, r, minlength=2 * nb) + 2 * ridge_a * a
+        gs = np.zeros((2, nb))
+        gs[:, :-1] -= 2 * lam * d
+        gs[:, 1:] += 2 * lam * d
+        g = np.concatenate([ga + gs.reshape(-1),
+                            np.where(use_grp, np.bincount(grp, r, minlength=2 * nw)
+                                     + 2 * ridge_c * c, 0.0)])
+        return val, g
+
+    res = minimize(nll, np.zeros(2 * nb + 2 * nw), jac=True, method="L-BFGS-B",
+                   bounds=[(-12.0, 12.0)] * (2 * nb + 2 * nw))
+    a = res.x[: 2 * nb].reshape(2, nb)
+    c = np.where(use_grp, res.x[2 * nb :], 0.0).reshape(nw, 2)
+    n_cell = np.bincount(cell, minlength=2 * nb).reshape(2, nb)
+    y_cell = np.bincount(cell, y, minlength=2 * nb).reshape(2, nb)
+    table = TrackProbabilityTable(
+        size_edges_px=tuple(float(v) for v in edges),
+        logit_above=tuple(float(v) for v in a[1]),
+        logit_below=tuple(float(v) for v in a[0]),
+        weather_split_px=TABLE_WEATHER_SPLIT_PX,
+        weather_logit_offsets=tuple((n, float(c[i, 0]), float(c[i, 1]))
+                                    for i, n in enumerate(names)),
+    )
+    measured = {
+        "what": "P(track) frames of the evaluation (from the frame where a track can be "
+                "confirmed): one entry per frame",
+        "size_edges_px": [None if math.isinf(v) else float(v) for v in edges],
+        "weather_names": names,
+        "size_px": [round(float(v), 3) for v in s],
+        "above": [int(v) for v in h],
+        "weather": [int(v) for v in w],
+        "tracked": [int(v) for v in y],
+        "cells": [
+            {"above": bool(hh), "bin": [float(edges[k]),
+                                        None if math.isinf(edges[k + 1]) else float(edges[k + 1])],
+             "frames": int(n_cell[hh, k]), "tracked": int(y_cell[hh, k]),
+             "p_measured": float(y_cell[hh, k] / n_cell[hh, k]) if n_cell[hh, k] else None}
+            for hh in (1, 0) for k in range(nb)
+        ],
+    }
+    return table, measured
+
+
 def fit_surrogate(records: Sequence[FrameRecord], min_hits: int, max_missed: int,
                   weather: Sequence[str]) -> tuple[Any, dict[str, Any]]:
     """Fit the surrogate sensor model (DESIGN.md section 6) to the evaluation's records.
 
     Reference curve: above the horizon in the clear presets; the below-horizon adjustment:
     below the horizon in the clear presets (scale fixed); each preset's adjustment: all its
-    frames with the below-horizon adjustment applied (scale fixed). Angle noise: robust
+    frames with the below-horizon adjustment applied (scale fixed). The logistic is kept
+    for reference; the model's probability of track is the binned table of
+    :func:`fit_track_table` (the measured curve need not be logistic). Angle noise: robust
     sigma of the tracks' centre errors; range noise: robust sigma of ln(predicted / true
     range); false alarms: false image-track outputs per frame.
     """
@@ -785,17 +917,19 @@ def fit_surrogate(records: Sequence[FrameRecord], min_hits: int, max_missed: int
                    if math.isfinite(r.range_pred_m) and r.range_pred_m > 0])
     sig_r = float(1.4826 * np.median(np.abs(lr - np.median(lr)))) if len(lr) else 0.1
     ft = _false_tracks(records)
+    table, measured = fit_track_table(pt, weather)
     model = SurrogateSensorModel(
         px50_px=ref["px50_px"], scale_px=ref["scale_px"], p_max=ref["p_max"],
         below_horizon=adj_b, weather=tuple(wadj), sigma_angle_px=max(sig_a, 0.1),
         sigma_log_range=max(sig_r, 0.01),
         false_alarms_per_frame=float(ft["false_track_outputs_per_frame"] or 0.0),
-        latency_s=1.0 / CAMERA_RATE_HZ, max_missed_frames=int(max_missed),
+        latency_s=1.0 / CAMERA_RATE_HZ, max_missed_frames=int(max_missed), table=table,
         source="fit to `visafe-sim eval-detector` (rendered AirTrack-style detector)",
     )
     fit = {"reference": ref, "below_horizon": below, "weather": wfits,
            "range_log_bias": float(np.median(lr)) if len(lr) else None,
-           "angle_samples": int(len(errs)), "range_samples": int(len(lr))}
+           "angle_samples": int(len(errs)), "range_samples": int(len(lr)),
+           "measured_p_track": measured}
     return model, fit
 
 
@@ -842,7 +976,8 @@ def markdown_table(summary: dict[str, Any], fit: dict[str, Any], header: str) ->
         f"- false image tracks: {ft['false_tracks']} distinct "
         f"({ft['false_track_outputs']} outputs); HFAR {_f(ft['hfar_per_camera_hour'], False)} "
         f"per camera-hour (95 % upper bound {_f(ft['hfar_upper95_per_camera_hour'], False)})",
-        f"- fitted probability of track, above the horizon, clear presets: 50 % at "
+        f"- logistic fit (for reference; the surrogate uses the binned table), above the "
+        f"horizon, clear presets: 50 % at "
         f"{ref['px50_px']:.2f} px, scale {ref['scale_px']:.2f} px, plateau {ref['p_max']:.3f}; "
         f"P(7 px) = {fit['p_track_7px_clear_above']:.3f}",
         "",
@@ -858,9 +993,15 @@ def markdown_table(summary: dict[str, Any], fit: dict[str, Any], header: str) ->
 
     op = summary.get("operating_point")
     if op:
+        large = (f"; or heatmap >= {op['large_heat_threshold']} with a box of >= "
+                 f"{op['large_box_px']:g} px whatever the classifier" if op.get("large_box_px")
+                 else "")
+        supp = ("; a detection inside a more confident one's box dropped"
+                if op.get("suppress_inside_box") else "")
         lines.insert(2, f"- operating point: heatmap >= {op['heat_threshold']}, classifier >= "
-                        f"{op['classifier_threshold']}, track confirmed after {op['min_hits']} "
-                        "detections (P(track) counted from the frame where that is possible)")
+                        f"{op['classifier_threshold']}{large}{supp}; track confirmed after "
+                        f"{op['min_hits']} detections (P(track) counted from the frame where "
+                        "that is possible)")
     lines.append(row("all", summary["overall"]))
     for w, r in summary["per_weather"].items():
         tag = " (held out)" if w == HELD_OUT_WEATHER else ""
@@ -893,7 +1034,9 @@ def markdown_table(summary: dict[str, Any], fit: dict[str, Any], header: str) ->
 
 def _op(cfg: DetectorConfig) -> dict[str, float]:
     return {"heat_threshold": cfg.heat_threshold, "classifier_threshold": cfg.classifier_threshold,
-            "min_hits": cfg.tracker.min_hits}
+            "min_hits": cfg.tracker.min_hits, "large_box_px": cfg.large_box_px,
+            "large_heat_threshold": cfg.large_heat_threshold,
+            "suppress_inside_box": cfg.suppress_inside_box}
 
 
 SWEEP_HEAT = (0.25, 0.4)
@@ -952,6 +1095,7 @@ def evaluate(
     command_line: str = "",
     log: Log = print,
     thresholds: DetectorConfig | None = None,
+    frame_cache: Path | None = None,
 ) -> EvalResult:
     """Evaluate the detector on held-out renders; write eval.md, eval.json and the calibration.
 
@@ -964,6 +1108,7 @@ def evaluate(
         command_line: recorded in the JSON.
         log: progress messages.
         thresholds: the operating point (default: the one stored with the weights).
+        frame_cache: cache of the rendered evaluation frames (None: render, keep nothing).
     """
     from visafe.detection.detector import AirTrackDetector
 
@@ -971,7 +1116,22 @@ def evaluate(
     if thresholds is not None:
         det.config = thresholds
     t0 = time.time()
-    raws = record_evaluation(det, config, log)
+    raws = record_evaluation(det, config, log, frame_cache)
+    return evaluate_recorded(raws, det, config, out_dir, calibration, command_line, log, t0)
+
+
+def evaluate_recorded(
+    raws: Sequence[RawFrame],
+    det: AirTrackDetector,
+    config: EvalConfig,
+    out_dir: Path,
+    calibration: Path | None | bool = None,
+    command_line: str = "",
+    log: Log = print,
+    t0: float | None = None,
+) -> EvalResult:
+    """The part of :func:`evaluate` after the recording: score ``raws`` at ``det.config``."""
+    t0 = time.time() if t0 is None else t0
     records = replay(raws, det.config)
     mh, mm = det.config.tracker.min_hits, det.config.tracker.max_missed
     summary = summarize(records, mh)
@@ -1026,6 +1186,11 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("--time-budget-s", type=float, default=d.time_budget_s,
                    help="wall-time budget of the detector's optimisation, s")
     p.add_argument("--classifier-steps", type=int, default=d.classifier_steps)
+    p.add_argument("--classifier-width", type=int, default=d.classifier_width)
+    p.add_argument("--classifier-large-weight", type=float, default=d.classifier_large_weight,
+                   help="sampling weight of large-target positives (1 = uniform)")
+    p.add_argument("--classifier-cosine-lr", action="store_true",
+                   help="cosine decay of the classifier's learning rate")
     p.add_argument("--threads", type=int, default=d.threads, help="torch CPU threads")
     p.add_argument("--device", default=d.device, help="torch device (cpu, cuda)")
     p.add_argument("--out", type=Path, help="weights directory (default: the package's)")
@@ -1048,11 +1213,20 @@ def add_parser(subparsers: Any) -> None:
     e.add_argument("--out", type=Path, default=Path("out/detector-eval"))
     e.add_argument("--calibration", type=Path, help="surrogate calibration file (default: the "
                    "one the surrogate perception reads)")
+    e.add_argument("--frame-cache", type=Path, help="cache the rendered evaluation frames here "
+                   "(and reuse them: evaluating other weights then renders nothing)")
     e.add_argument("--no-calibrate", action="store_true", help="do not write the calibration")
     e.add_argument("--heat-threshold", type=float, help="override the stored heatmap threshold")
     e.add_argument("--classifier-threshold", type=float,
                    help="override the stored classifier threshold")
     e.add_argument("--min-hits", type=int, help="override the stored track confirmation count")
+    e.add_argument("--large-box-px", type=float, help="override the stored large-box rule: a "
+                   "candidate with a box side >= this and a strong heatmap score is kept "
+                   "whatever the classifier (0: off)")
+    e.add_argument("--large-heat-threshold", type=float,
+                   help="override the stored heatmap threshold of the large-box rule")
+    e.add_argument("--suppress-inside-box", choices=("on", "off"),
+                   help="override the stored suppression of detections inside a stronger one")
     e.add_argument("--store-thresholds", action="store_true",
                    help="store the given thresholds with the weights (the shipped operating point)")
     e.add_argument("--no-nice", action="store_true", help="do not lower the priority (nice 10)")
@@ -1079,8 +1253,10 @@ def cmd_train_detector(args: argparse.Namespace) -> int:
     cfg = TrainConfig(
         data=TrainingSetConfig(pairs_per_preset=args.pairs_per_preset, alignment=args.alignment),
         seed=args.seed, steps=args.steps, time_budget_s=args.time_budget_s,
-        classifier_steps=args.classifier_steps, threads=args.threads, device=args.device,
-        widths=d.widths,
+        classifier_steps=args.classifier_steps, classifier_width=args.classifier_width,
+        classifier_large_weight=args.classifier_large_weight,
+        classifier_cosine_lr=args.classifier_cosine_lr, threads=args.threads,
+        device=args.device, widths=d.widths,
     )
     train(cfg, args.out, args.cache_dir, _command_line())
     return 0
@@ -1107,7 +1283,14 @@ def cmd_eval_detector(args: argparse.Namespace) -> int:
         tracker=_replace(base.tracker, min_hits=base.tracker.min_hits if args.min_hits is None
                          else args.min_hits),
     )
-    evaluate(cfg, args.out, args.weights, cal, _command_line(), thresholds=thr)
+    if args.large_box_px is not None:
+        thr = _replace(thr, large_box_px=args.large_box_px)
+    if args.large_heat_threshold is not None:
+        thr = _replace(thr, large_heat_threshold=args.large_heat_threshold)
+    if args.suppress_inside_box is not None:
+        thr = _replace(thr, suppress_inside_box=args.suppress_inside_box == "on")
+    evaluate(cfg, args.out, args.weights, cal, _command_line(), thresholds=thr,
+             frame_cache=args.frame_cache)
     if args.store_thresholds:
         store_thresholds(args.weights or DEFAULT_WEIGHTS, thr, _command_line())
     return 0

@@ -3,7 +3,9 @@
 The sensor model (DESIGN.md section 6) gives the probability of track as a logistic
 function of the target's size in pixels (s = f l / r, l the frontal diagonal, r the range
 from the camera), shifted and scaled by the horizon (target above or below it) and the
-weather preset; angular noise in pixels; log-normal range noise; false alarms per frame;
+weather preset, or, where the detector's measured curve is not logistic (it need not rise
+with size), as a binned table of the measured probability (:class:`TrackProbabilityTable`);
+angular noise in pixels; log-normal range noise; false alarms per frame;
 latency. Its defaults match the paper's figure (95 % probability of track at 7 px on the
 1224 x 1024 frames, above the horizon, clear weather) until the detector's evaluation
 writes a calibrated fit to ``surrogate_calibration.json`` beside this file.
@@ -13,6 +15,7 @@ Frames: NED at the site origin for the truth; camera x right, y down, z forward.
 
 from __future__ import annotations
 
+import bisect
 import json
 import math
 from collections import deque
@@ -76,6 +79,134 @@ class DetectabilityAdjustment:
 
 _NO_CHANGE = DetectabilityAdjustment()
 
+
+@dataclass(frozen=True)
+class TrackProbabilityTable:
+    """Measured probability of track, binned by the target's size (piecewise constant).
+
+    P(track | s px, horizon, weather) = sigmoid(a_h[b(s)] + c_w(s)), b(s) the bin holding s
+    (sizes beyond the ends fall in the end bins), a_h ``logit_above`` or ``logit_below``,
+    c_w the preset's logit offset for sizes below ``weather_split_px`` or for the others
+    (0 for a preset not listed). The fit (``visafe-sim eval-detector``, a logistic
+    regression on these indicators) reproduces the measured number of tracked frames of
+    every (horizon, size bin) cell and every (preset, size class), whatever the shape of
+    the curve (it need not rise with size).
+
+    Attributes:
+        size_edges_px: (B+1,) increasing bin edges, px (the last may be inf).
+        logit_above: (B,) logit of P(track) per bin, target above the horizon.
+        logit_below: (B,) logit of P(track) per bin, target below the horizon.
+        weather_split_px: size splitting the two weather offsets, px.
+        weather_logit_offsets: (name, offset below the split, offset at or above it) per
+            preset, logit units.
+    """
+
+    size_edges_px: tuple[float, ...]
+    logit_above: tuple[float, ...]
+    logit_below: tuple[float, ...]
+    weather_split_px: float = 7.0
+    weather_logit_offsets: tuple[tuple[str, float, float], ...] = ()
+    _edges: np.ndarray = field(init=False, repr=False, compare=False)
+    _logit: np.ndarray = field(init=False, repr=False, compare=False)
+    _offsets: Mapping[str, tuple[float, float]] = field(init=False, repr=False, compare=False)
+    _lists: tuple[list[float], list[float], list[float]] = field(
+        init=False, repr=False, compare=False
+    )
+
+    def __post_init__(self) -> None:
+        e = np.asarray(self.size_edges_px, float)
+        nb = len(e) - 1
+        if nb < 1 or np.any(np.isnan(e)) or np.any(np.diff(e) <= 0.0) or not np.isfinite(e[0]):
+            raise SurrogateCalibrationError(
+                f"size_edges_px: {self.size_edges_px!r}; allowed: >= 2 increasing edges, px"
+            )
+        for key in ("logit_above", "logit_below"):
+            v = np.asarray(getattr(self, key), float)
+            if v.shape != (nb,) or np.any(~np.isfinite(v)):
+                raise SurrogateCalibrationError(
+                    f"{key}: {getattr(self, key)!r}; allowed: {nb} finite numbers"
+                )
+        _positive("weather_split_px", self.weather_split_px, allow_zero=True)
+        off: dict[str, tuple[float, float]] = {}
+        for name, lo, hi in self.weather_logit_offsets:
+            if not (math.isfinite(lo) and math.isfinite(hi)):
+                raise SurrogateCalibrationError(
+                    f"weather_logit_offsets.{name}: {(lo, hi)!r}; allowed: finite numbers"
+                )
+            off[str(name)] = (float(lo), float(hi))
+        object.__setattr__(self, "_edges", e)
+        object.__setattr__(self, "_logit", np.stack([np.asarray(self.logit_below, float),
+                                                     np.asarray(self.logit_above, float)]))
+        object.__setattr__(self, "_offsets", off)
+        object.__setattr__(self, "_lists", ([float(v) for v in e],
+                                            [float(v) for v in self.logit_below],
+                                            [float(v) for v in self.logit_above]))
+
+    def bin_index(self, size_px: float | np.ndarray) -> np.ndarray:
+        """Bin of each size (end bins for sizes beyond the edges)."""
+        b = np.searchsorted(self._edges, np.asarray(size_px, float), side="right") - 1
+        return np.clip(b, 0, len(self._edges) - 2)
+
+    def probability(
+        self, size_px: float | np.ndarray, above_horizon: bool, weather: str
+    ) -> float | np.ndarray:
+        """P(track) of targets of ``size_px`` px (a number or an array)."""
+        lo, hi = self._offsets.get(weather, (0.0, 0.0))
+        if isinstance(size_px, (int, float)):  # the per-frame path: no numpy overhead
+            edges, below, above = self._lists
+            sz = float(size_px)
+            k = min(max(bisect.bisect_right(edges, sz) - 1, 0), len(edges) - 2)
+            z = (above if above_horizon else below)[k] + (lo if sz < self.weather_split_px else hi)
+            return 1.0 / (1.0 + math.exp(-min(60.0, max(-60.0, z))))
+        s = np.asarray(size_px, float)
+        z = self._logit[1 if above_horizon else 0][self.bin_index(s)]
+        z = z + np.where(s < self.weather_split_px, lo, hi)
+        p = 1.0 / (1.0 + np.exp(-np.clip(z, -60.0, 60.0)))
+        return float(p) if np.ndim(p) == 0 else p
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready table (an infinite last edge is written as null)."""
+        return {
+            "size_edges_px": [None if math.isinf(v) else float(v) for v in self.size_edges_px],
+            "logit_above": [float(v) for v in self.logit_above],
+            "logit_below": [float(v) for v in self.logit_below],
+            "weather_split_px": float(self.weather_split_px),
+            "weather_logit_offsets": {n: [lo, hi] for n, lo, hi in self.weather_logit_offsets},
+        }
+
+    @classmethod
+    def from_dict(cls, data: Any, where: str = "table") -> TrackProbabilityTable:  # noqa: ANN401
+        """Read :meth:`to_dict`'s form; unknown keys raise."""
+        allowed = ("size_edges_px", "logit_above", "logit_below", "weather_split_px",
+                   "weather_logit_offsets")
+        if not isinstance(data, Mapping):
+            raise SurrogateCalibrationError(f"{where}: allowed: an object with {allowed}")
+        for key in data:
+            if key not in allowed:
+                raise SurrogateCalibrationError(
+                    f"{where}.{key}: unknown key; allowed: {', '.join(allowed)}"
+                )
+        try:
+            edges = tuple(math.inf if v is None else float(v) for v in data["size_edges_px"])
+            wo = data.get("weather_logit_offsets", {})
+            if not isinstance(wo, Mapping):
+                raise TypeError("weather_logit_offsets: an object {preset: [offset, offset]}")
+            return cls(
+                size_edges_px=edges,
+                logit_above=tuple(float(v) for v in data["logit_above"]),
+                logit_below=tuple(float(v) for v in data["logit_below"]),
+                weather_split_px=float(data.get("weather_split_px", 7.0)),
+                weather_logit_offsets=tuple((str(n), float(v[0]), float(v[1]))
+                                            for n, v in wo.items()),
+            )
+        except (KeyError, TypeError, ValueError, IndexError) as exc:
+            if isinstance(exc, SurrogateCalibrationError):
+                raise
+            raise SurrogateCalibrationError(
+                f"{where}: invalid ({exc}); allowed: {', '.join(allowed)}"
+            ) from None
+
+
 DEFAULT_WEATHER: tuple[tuple[str, DetectabilityAdjustment], ...] = (
     ("clear_noon", _NO_CHANGE),
     ("clear_morning", DetectabilityAdjustment(0.3, 1.0)),
@@ -98,7 +229,8 @@ class SurrogateSensorModel:
 
     P(track | s px, horizon, weather) = clip(p_max f_h f_w) * logistic((s - px50 - o_h - o_w)
     / scale), with f_*, o_* the adjustments' p_max_factor and px50_offset_px (f_h, o_h only
-    below the horizon).
+    below the horizon); with a ``table``, the table's binned probability instead
+    (:class:`TrackProbabilityTable`; the weather name must still be one of ``weather``).
 
     Attributes:
         px50_px: size of the 50 % point of the reference curve, px. Default 4.0.
@@ -118,6 +250,8 @@ class SurrogateSensorModel:
             (one frame of the paper's 8 Hz detector).
         max_missed_frames: an image track keeps its id through this many missed frames;
             after more it restarts under a new id. Default 2.
+        table: the measured, binned probability of track; when set it replaces the
+            logistic curve and its adjustments. Default None.
         source: where the parameters come from (provenance, free text).
     """
 
@@ -133,6 +267,7 @@ class SurrogateSensorModel:
     false_alarm_size_px: tuple[float, float] = (2.0, 8.0)
     latency_s: float = 0.125
     max_missed_frames: int = 2
+    table: TrackProbabilityTable | None = None
     source: str = "paper default: 95 % probability of track at 7 px (DESIGN.md section 6)"
     _weather_map: Mapping[str, DetectabilityAdjustment] = field(
         init=False, repr=False, compare=False
@@ -183,6 +318,8 @@ class SurrogateSensorModel:
     ) -> float | np.ndarray:
         """Probability that a target of ``size_px`` pixels is tracked in one frame."""
         w = self.weather_adjustment(weather)
+        if self.table is not None:
+            return self.table.probability(size_px, above_horizon, weather)
         offset = self.px50_px + w.px50_offset_px
         plateau = self.p_max * w.p_max_factor
         if not above_horizon:
@@ -212,6 +349,8 @@ class SurrogateSensorModel:
                 value = _adj_to_dict(value)
             elif f.name == "weather":
                 value = {n: _adj_to_dict(a) for n, a in value}
+            elif f.name == "table":
+                value = None if value is None else value.to_dict()
             elif isinstance(value, tuple):
                 value = list(value)
             out[f.name] = value
@@ -246,6 +385,9 @@ class SurrogateSensorModel:
                     value = int(value)
                 elif key == "source":
                     value = str(value)
+                elif key == "table":
+                    value = (None if value is None
+                             else TrackProbabilityTable.from_dict(value, f"{source}.table"))
                 else:
                     if isinstance(value, bool):
                         raise TypeError("a number")
@@ -483,34 +625,61 @@ class SurrogatePerception:
         self, ownship: AircraftState, intruders: Sequence[IntruderTruth]
     ) -> list[tuple[int, TargetView]]:
         """Return every (intruder index, view) of an intruder inside an active camera's image."""
-        R_ned_body = rotation_ned_body(ownship.euler_rad)
+        return [
+            (
+                k,
+                TargetView(
+                    camera_id=cam.camera_id,
+                    center_px=np.array([u, v]),
+                    range_m=rng,
+                    size_px=size,
+                    above_horizon=above,
+                ),
+            )
+            for k, cam, u, v, rng, size, above in self._views(ownship, intruders)
+        ]
+
+    def _camera_geometry(self) -> list[tuple[CameraModel, np.ndarray, np.ndarray | None]]:
+        """(camera, R_body_cam.T, t_body_cam_m or None if zero) of the active cameras, cached."""
+        cached = self.__dict__.get("_geometry")
+        if cached is None or cached[0] is not self.cameras:
+            geo = [
+                (cam, cam.R_body_cam.T, cam.t_body_cam_m if np.any(cam.t_body_cam_m) else None)
+                for cam in self.cameras
+            ]
+            cached = (self.cameras, geo)
+            self.__dict__["_geometry"] = cached
+        return cached[1]
+
+    def _views(
+        self, ownship: AircraftState, intruders: Sequence[IntruderTruth]
+    ) -> list[tuple[int, CameraModel, float, float, float, float, bool]]:
+        """:meth:`views` as floats: (k, camera, u px, v px, range m, size px, above horizon).
+
+        The same numpy products as ever (the results are bit-identical to the earlier
+        code); the per-frame savings are the cached camera transposes, floats instead of
+        small arrays, and the norm as sqrt(p . p) (what ``np.linalg.norm`` computes).
+        """
+        R_body_ned = rotation_ned_body(ownship.euler_rad).T
+        p_own = ownship.p_ned
+        geometry = self._camera_geometry()
         out = []
         for k, intr in enumerate(intruders):
-            p_rel_ned = np.asarray(intr.state.p_ned, dtype=float) - ownship.p_ned
-            p_rel_body = R_ned_body.T @ p_rel_ned
+            p_rel_ned = np.asarray(intr.state.p_ned, dtype=float) - p_own
+            p_rel_body = R_body_ned @ p_rel_ned
             above = bool(p_rel_ned[2] <= 0.0)
-            for cam in self.cameras:
-                p_cam = cam.R_body_cam.T @ (p_rel_body - cam.t_body_cam_m)
-                z = float(p_cam[2])
+            for cam, R_cam_body, t in geometry:
+                # x - 0.0 == x exactly, so a camera at the body origin skips the subtraction.
+                p_cam = R_cam_body @ (p_rel_body if t is None else p_rel_body - t)
+                x, y, z = p_cam.tolist()
                 if z <= 0.0:
                     continue
-                u = cam.fx_px * float(p_cam[0]) / z + cam.cx_px
-                v = cam.fy_px * float(p_cam[1]) / z + cam.cy_px
+                u = cam.fx_px * x / z + cam.cx_px
+                v = cam.fy_px * y / z + cam.cy_px
                 if not (0.0 <= u < cam.width_px and 0.0 <= v < cam.height_px):
                     continue
-                rng = float(np.linalg.norm(p_cam))
-                out.append(
-                    (
-                        k,
-                        TargetView(
-                            camera_id=cam.camera_id,
-                            center_px=np.array([u, v]),
-                            range_m=rng,
-                            size_px=cam.fx_px * intr.frontal_diagonal_m / rng,
-                            above_horizon=above,
-                        ),
-                    )
-                )
+                rng = math.sqrt(float(p_cam.dot(p_cam)))
+                out.append((k, cam, u, v, rng, cam.fx_px * intr.frontal_diagonal_m / rng, above))
         return out
 
     def capture(
@@ -529,36 +698,43 @@ class SurrogatePerception:
             time_s: capture time, s (the image tracks' time_s).
         """
         m = self.model
-        seen: dict[int, list[tuple[int, TargetView]]] = {c.camera_id: [] for c in self.cameras}
-        for k, view in self.views(ownship, intruders):
-            seen[view.camera_id].append((k, view))
+        # The same draws in the same order as ever; the arithmetic on floats gives the same
+        # bits as the earlier 2-vector numpy expressions (one rounding per operation).
+        seen: dict[int, list[tuple[int, float, float, float, float, bool]]] = {
+            c.camera_id: [] for c in self.cameras
+        }
+        for k, cam, u, v, r, size, above in self._views(ownship, intruders):
+            seen[cam.camera_id].append((k, u, v, r, size, above))
         out: list[ImageTrack] = []
+        sigma_px = m.sigma_angle_px
         for cam in self.cameras:
             cid = cam.camera_id
             hit: set[int] = set()
-            for k, view in seen[cid]:
-                p = m.probability_of_track(view.size_px, view.above_horizon, self.weather)
+            for k, u, v, r, size, above in seen[cid]:
+                p = m.probability_of_track(size, above, self.weather)
                 if rng.random() >= p:
                     continue
-                center = view.center_px + m.sigma_angle_px * rng.standard_normal(2)
-                if not (0.0 <= center[0] < cam.width_px and 0.0 <= center[1] < cam.height_px):
+                n_u, n_v = rng.standard_normal(2).tolist()
+                cu, cv = u + sigma_px * n_u, v + sigma_px * n_v
+                if not (0.0 <= cu < cam.width_px and 0.0 <= cv < cam.height_px):
                     continue
                 hit.add(k)
-                side = view.size_px / math.sqrt(2.0)
+                side = size / math.sqrt(2.0)
                 out.append(
                     ImageTrack(
                         camera_id=cid,
                         time_s=time_s,
                         track_id=self._image_track_id(cid, k),
-                        center_px=center,
+                        center_px=np.array([cu, cv]),
                         box_wh_px=np.array([side, side]),
                         confidence=float(p),
-                        range_m=view.range_m * math.exp(m.sigma_log_range * rng.standard_normal()),
+                        range_m=r * math.exp(m.sigma_log_range * rng.standard_normal()),
                     )
                 )
-            for key, link in self._links.items():
-                if key[0] == cid and key[1] not in hit:
-                    link[1] += 1
+            if self._links:
+                for key, link in self._links.items():
+                    if key[0] == cid and key[1] not in hit:
+                        link[1] += 1
             out.extend(self._false_alarms(cam, rng, time_s))
         return out
 

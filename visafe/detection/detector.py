@@ -40,6 +40,13 @@ class DetectorConfig:
     Attributes:
         heat_threshold: least heatmap score of a candidate.
         classifier_threshold: least crop-classifier probability of a detection.
+        large_box_px: a candidate whose predicted box side is at least this and whose
+            heatmap score is at least ``large_heat_threshold`` is kept whatever the
+            classifier says (near, large targets: the 32-px classifier crop sees them
+            worst), px; 0 turns this off.
+        large_heat_threshold: see ``large_box_px``.
+        suppress_inside_box: drop a detection whose centre lies inside the box of a more
+            confident one (the parts of a near, large target).
         top_k: most candidates per frame.
         max_gap_s: a longer gap between frames restarts the camera's tracks, s.
         tracker: image-tracker settings.
@@ -47,17 +54,52 @@ class DetectorConfig:
 
     heat_threshold: float = 0.25
     classifier_threshold: float = 0.5
+    large_box_px: float = 0.0
+    large_heat_threshold: float = 0.7
+    suppress_inside_box: bool = False
     top_k: int = 20
     max_gap_s: float = 0.5
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
 
     def __post_init__(self) -> None:
-        for key in ("heat_threshold", "classifier_threshold"):
+        for key in ("heat_threshold", "classifier_threshold", "large_heat_threshold"):
             v = getattr(self, key)
             if not 0.0 <= v < 1.0:
                 raise DetectionError(f"{key}: {v!r}; allowed: [0, 1)")
         if self.top_k < 1:
             raise DetectionError(f"top_k: {self.top_k!r}; allowed: >= 1")
+        if not self.large_box_px >= 0.0:
+            raise DetectionError(f"large_box_px: {self.large_box_px!r}; allowed: >= 0")
+
+
+def select_detections(
+    cand: RawDetections, prob: np.ndarray, config: DetectorConfig
+) -> np.ndarray:
+    """(N,) boolean mask of the candidates kept as detections at ``config``'s thresholds.
+
+    Kept: heatmap score >= ``heat_threshold`` and classifier probability >=
+    ``classifier_threshold``, or a large box with a strong heatmap score (``large_box_px``);
+    then, with ``suppress_inside_box``, those whose centre is inside the box of a more
+    confident kept one are dropped.
+    """
+    prob = np.asarray(prob, float)
+    keep = (cand.score >= config.heat_threshold) & (prob >= config.classifier_threshold)
+    if config.large_box_px > 0.0 and len(cand):
+        keep |= (cand.score >= max(config.large_heat_threshold, config.heat_threshold)) & (
+            cand.box_wh_px.max(axis=1) >= config.large_box_px
+        )
+    if config.suppress_inside_box and int(keep.sum()) > 1:
+        idx = np.nonzero(keep)[0]
+        idx = idx[np.argsort(-(cand.score[idx] * np.maximum(prob[idx], 1e-3)))]
+        alive: list[int] = []
+        for i in idx:
+            c = cand.center_px[i]
+            if any(np.all(np.abs(c - cand.center_px[j]) <= 0.5 * cand.box_wh_px[j])
+                   for j in alive):
+                keep[i] = False
+            else:
+                alive.append(int(i))
+    return keep
 
 
 @dataclass(frozen=True)
@@ -114,9 +156,15 @@ class AirTrackDetector:
         self.classifier.eval()
         if config is None:
             stored = blob.get("config", {})
+            d = DetectorConfig()
             config = DetectorConfig(
                 heat_threshold=float(stored.get("heat_threshold", 0.25)),
                 classifier_threshold=float(stored.get("classifier_threshold", 0.5)),
+                large_box_px=float(stored.get("large_box_px", d.large_box_px)),
+                large_heat_threshold=float(stored.get("large_heat_threshold",
+                                                      d.large_heat_threshold)),
+                suppress_inside_box=bool(stored.get("suppress_inside_box",
+                                                    d.suppress_inside_box)),
                 tracker=TrackerConfig(min_hits=int(stored.get("min_hits", 2))),
             )
         self.config = config
@@ -184,7 +232,7 @@ class AirTrackDetector:
             prob = self.classifier.probability(crops)
         else:
             prob = np.zeros(0)
-        keep = prob >= self.config.classifier_threshold
+        keep = select_detections(cand, prob, self.config)
         return al, cand, prob, keep
 
     def _pair(self, cam: int, st: _CameraState, cur: np.ndarray, time_s: float) -> FrameResult:

@@ -5,8 +5,10 @@ frame (in the aligned previous frame's pixels). Each existing track's last centr
 through the frame alignment into those same pixels; a detection whose predicted previous
 position lies within the gate of a track's mapped centre continues that track (greedy, best
 first). Detections and tracks left over are then paired, if at all, by the detection's
-current centre within a wider motion gate of the mapped centre (a fallback for a poor
-offset prediction, e.g. a target moving faster than the network's receptive field shows);
+current centre within a wider motion gate of the track's predicted centre: the mapped
+centre plus the track's last image motion per frame (constant image velocity; a fallback
+for a poor offset prediction, e.g. a near target crossing faster than the network's
+receptive field shows: 50-100 px per frame at 30 m);
 any detection still unpaired starts a new tentative track. A track is confirmed after ``min_hits``
 detections, is reported only on frames where it is detected, and is deleted after more than
 ``max_missed`` frames without one.
@@ -30,6 +32,8 @@ class TrackerConfig:
         gate_px: least association gate of the offset-predicted position, px.
         gate_box_factor: the gates grow by this times the larger box side.
         motion_gate_px: gate of the fallback association by current position, px (0: off).
+        predict_velocity: the fallback gate is centred on the track's mapped centre plus its
+            last image motion per frame (else on the mapped centre).
         min_hits: detections before a track is confirmed (reported).
         max_missed: frames without a detection before a track is deleted.
     """
@@ -37,6 +41,7 @@ class TrackerConfig:
     gate_px: float = 12.0
     gate_box_factor: float = 0.5
     motion_gate_px: float = 40.0
+    predict_velocity: bool = True
     min_hits: int = 2
     max_missed: int = 2
 
@@ -60,6 +65,7 @@ class _Track:
     hits: int = 1
     missed: int = 0
     matched: bool = True
+    velocity_px: np.ndarray = field(default_factory=lambda: np.zeros(2))
 
 
 @dataclass(frozen=True)
@@ -135,13 +141,16 @@ class ImageTracker:
         if self._tracks and n:
             last = np.array([t.center_px for t in self._tracks])
             last_aligned = apply_homography(H, last)
+            pred = last_aligned + (np.array([t.velocity_px for t in self._tracks])
+                                   if self.config.predict_velocity else 0.0)
             size = np.array([max(t.box_wh_px) for t in self._tracks])
             grow = self.config.gate_box_factor * np.maximum(size[None, :], wh.max(axis=1)[:, None])
             used: set[int] = set()
-            for pos, gate0 in ((p, self.config.gate_px), (c, self.config.motion_gate_px)):
+            for pos, ref, gate0 in ((p, last_aligned, self.config.gate_px),
+                                    (c, pred, self.config.motion_gate_px)):
                 if gate0 <= 0.0:
                     continue
-                d = np.linalg.norm(pos[:, None, :] - last_aligned[None, :, :], axis=2)  # (N, T)
+                d = np.linalg.norm(pos[:, None, :] - ref[None, :, :], axis=2)  # (N, T)
                 pairs = sorted(
                     (float(d[i, k]), int(i), int(k)) for i, k in zip(*np.nonzero(d <= gate0 + grow),
                                                                      strict=True)
@@ -150,12 +159,18 @@ class ImageTracker:
                     if det_track[i] < 0 and k not in used:
                         det_track[i] = k
                         used.add(k)
+        aligned_prev = {}
+        if self._tracks:
+            lp = apply_homography(H, np.array([t.center_px for t in self._tracks]))
+            aligned_prev = {id(t): lp[k] for k, t in enumerate(self._tracks)}
         for t in self._tracks:
             t.matched = False
         out = []
         for i in range(n):
             if det_track[i] >= 0:
                 t = self._tracks[det_track[i]]
+                if t.missed == 0:  # image motion per frame (kept through missed frames)
+                    t.velocity_px = c[i] - aligned_prev[id(t)]
                 t.hits += 1
                 t.missed = 0
             else:
@@ -174,7 +189,8 @@ class ImageTracker:
         for t in self._tracks:
             if not t.matched:
                 t.missed += 1
-                t.center_px = apply_homography(H, t.center_px)
+                t.center_px = apply_homography(H, t.center_px) + (
+                    t.velocity_px if self.config.predict_velocity else 0.0)
             if t.missed <= self.config.max_missed:
                 keep.append(t)
         self._tracks = keep

@@ -69,12 +69,13 @@ class AngularGatingAssociator(Associator):
 
     def _hypothesis(self, track: Track, measurement: LosMeasurement) -> tuple[Hypothesis, float]:
         prediction = self._predictor.predict(track.angle, measurement.time_s)
-        az, el = float(prediction.x[0]), float(prediction.x[1])
+        x, P = prediction.xt, prediction.Pt
+        az, el = x[0], x[1]
         ce = math.cos(el)
-        un, ue, ud = measurement.u_los_ned.tolist()
+        un, ue, ud = measurement.u_los_t
         c = ce * math.cos(az) * un + ce * math.sin(az) * ue - math.sin(el) * ud
         distance = math.acos(max(-1.0, min(1.0, c)))
-        var = float(prediction.P[0, 0]) * ce * ce + float(prediction.P[1, 1]) + self._var_meas
+        var = P[0] * ce * ce + P[len(x) + 1] + self._var_meas
         gate = min(self._gate_max, max(self._gate_min, self._n_sigma * math.sqrt(var)))
         return Hypothesis(track=track, prediction=prediction, distance_rad=distance), gate
 

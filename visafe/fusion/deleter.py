@@ -49,9 +49,9 @@ class UpdateTimeDeleter(Deleter):
 
 def angular_sigma_rad(state: GaussianState) -> float:
     """1-sigma angular uncertainty of the line of sight of an angle state, rad."""
-    P = state.P
-    ce = math.cos(float(state.x[1]))
-    return math.sqrt(float(P[0, 0]) * ce * ce + float(P[1, 1]))
+    x, P = state.xt, state.Pt
+    ce = math.cos(x[1])
+    return math.sqrt(P[0] * ce * ce + P[len(x) + 1])
 
 
 class CovarianceDeleter(Deleter):
@@ -118,9 +118,9 @@ class DuplicateDeleter(Deleter):
             a = t.angle_now
             if a is None or a.time_s != time_s:
                 a = self._predictor.predict(t.angle, time_s)
-            az, el = float(a.x[0]), float(a.x[1])
+            az, el = a.xt[0], a.xt[1]
             ce = math.cos(el)
-            r = float(t.range_now.x[0]) if t.range_now is not None else float(t.range.x[0])
+            r = t.range_now.xt[0] if t.range_now is not None else t.range.xt[0]
             los.append((ce * math.cos(az), ce * math.sin(az), -math.sin(el), r))
         out: dict[int, Track] = {}
         for i in range(len(tracks)):

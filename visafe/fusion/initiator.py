@@ -4,8 +4,6 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 
-import numpy as np
-
 from visafe.fusion.states import FusionError, FusionNoise, GaussianState, LosMeasurement, Track
 
 
@@ -54,23 +52,19 @@ class MOfNInitiator(Initiator):
     def initiate(self, measurement: LosMeasurement, track_id: int) -> Track:
         """Angles and range from the measurement, rates zero with the default spreads."""
         J = measurement.J_angles_px
-        R = (self._noise.sigma_angle_px**2) * (J @ J.T)
+        (r00, r01), (r10, r11) = ((self._noise.sigma_angle_px**2) * (J @ J.T)).tolist()
         s_rate = self._noise.sigma_angle_rate0_rad_s
-        P_angle = np.zeros((4, 4))
-        P_angle[:2, :2] = R
-        P_angle[2, 2] = P_angle[3, 3] = s_rate * s_rate
-        angle = GaussianState(
-            x=np.array([measurement.azimuth_rad, measurement.elevation_rad, 0.0, 0.0]),
-            P=P_angle,
-            time_s=measurement.time_s,
+        v_rate = s_rate * s_rate
+        angle = GaussianState.from_floats(
+            (measurement.azimuth_rad, measurement.elevation_rad, 0.0, 0.0),
+            (r00, r01, 0.0, 0.0, r10, r11, 0.0, 0.0, 0.0, 0.0, v_rate, 0.0, 0.0, 0.0, 0.0, v_rate),
+            measurement.time_s,
         )
         r = measurement.range_m
         s_r = self._noise.sigma_log_range * r
         s_rdot = self._noise.sigma_range_rate0_mps
-        rng = GaussianState(
-            x=np.array([r, 0.0]),
-            P=np.diag([s_r * s_r, s_rdot * s_rdot]),
-            time_s=measurement.time_s,
+        rng = GaussianState.from_floats(
+            (r, 0.0), (s_r * s_r, 0.0, 0.0, s_rdot * s_rdot), measurement.time_s
         )
         track = Track(
             track_id=track_id,

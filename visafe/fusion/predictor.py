@@ -14,6 +14,8 @@ import numpy as np
 
 from visafe.fusion.states import FusionError, GaussianState, wrap_angle
 
+_tuple_new = tuple.__new__
+
 
 class Predictor(ABC):
     """Predicts a Gaussian state forward in time."""
@@ -92,10 +94,8 @@ class AnglePredictor(ConstantVelocityPredictor):
         if dt <= 0.0:
             return prior
         # P = [[A, B], [B^T, C]] (2 x 2 blocks: angles, angle-rate cross terms, rates).
-        (a00, a01, b00, b01), (_, a11, b10, b11), (_, _, c00, c01), (_, _, _, c11) = (
-            prior.P.tolist()
-        )
-        x0, x1, x2, x3 = prior.x.tolist()
+        a00, a01, b00, b01, _, a11, b10, b11, _, _, c00, c01, _, _, _, c11 = prior.Pt
+        x0, x1, x2, x3 = prior.xt
         q, d2 = self._q, dt * dt
         q3, q2, q1 = q * d2 * dt / 3.0, q * d2 / 2.0, q * dt
         # A' = A + dt (B + B^T) + dt^2 C + Q3, B' = B + dt C + Q2, C' = C + Q1.
@@ -104,18 +104,18 @@ class AnglePredictor(ConstantVelocityPredictor):
         n11 = a11 + 2.0 * dt * b11 + d2 * c11 + q3
         m00, m01 = b00 + dt * c00 + q2, b01 + dt * c01
         m10, m11 = b10 + dt * c01, b11 + dt * c11 + q2
-        P = np.array(
-            [
-                [n00, n01, m00, m01],
-                [n01, n11, m10, m11],
-                [m00, m10, c00 + q1, c01],
-                [m01, m11, c01, c11 + q1],
-            ]
-        )
+        c00q, c11q = c00 + q1, c11 + q1
         az = x0 + dt * x2
         if not (-math.pi <= az < math.pi):
             az = wrap_angle(az)
-        return GaussianState(x=np.array([az, x1 + dt * x3, x2, x3]), P=P, time_s=time_s)
+        return _tuple_new(
+            GaussianState,
+            (
+                (az, x1 + dt * x3, x2, x3),
+                (n00, n01, m00, m01, n01, n11, m10, m11, m00, m10, c00q, c01, m01, m11, c01, c11q),
+                time_s,
+            ),
+        )
 
     def _post(self, x: np.ndarray) -> np.ndarray:
         """Wrap the azimuth."""
@@ -136,15 +136,13 @@ class RangePredictor(ConstantVelocityPredictor):
         dt = time_s - prior.time_s
         if dt <= 0.0:
             return prior
-        (p00, p01), (_, p11) = prior.P.tolist()
-        r, v = prior.x.tolist()
+        p00, p01, _, p11 = prior.Pt
+        r, v = prior.xt
         q, d2 = self._q, dt * dt
         n00 = p00 + 2.0 * dt * p01 + d2 * p11 + q * d2 * dt / 3.0
         n01 = p01 + dt * p11 + q * d2 / 2.0
         r_new = max(r + dt * v, self._min_range_m)
-        return GaussianState(
-            x=np.array([r_new, v]), P=np.array([[n00, n01], [n01, p11 + q * dt]]), time_s=time_s
-        )
+        return _tuple_new(GaussianState, ((r_new, v), (n00, n01, n01, p11 + q * dt), time_s))
 
     def _post(self, x: np.ndarray) -> np.ndarray:
         """Clamp the range (the log-range measurement needs r > 0)."""

@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -81,25 +82,94 @@ class FusionNoise:
             )
 
 
-@dataclass(frozen=True)
-class GaussianState:
-    """A Gaussian state estimate at one time.
+def _readonly(values: tuple[float, ...], shape: tuple[int, ...]) -> np.ndarray:
+    a = np.array(values, dtype=float).reshape(shape)
+    a.flags.writeable = False
+    return a
+
+
+def _floats(value: object, size: int, key: str) -> tuple[float, ...]:
+    """``value`` (array-like) as a flat tuple of ``size`` floats, else FusionError."""
+    flat = np.asarray(value, dtype=float).ravel()
+    if flat.size != size:
+        raise FusionError(f"{key}: {flat.size} values; allowed: {size}")
+    return tuple(flat.tolist())
+
+
+_tuple_new = tuple.__new__
+
+
+class _GaussianFields(NamedTuple):
+    xt: tuple[float, ...]
+    Pt: tuple[float, ...]
+    time_s: float
+
+
+class GaussianState(_GaussianFields):
+    """A Gaussian state estimate at one time (immutable: a named tuple of floats).
+
+    The filters work on the floats ``xt`` and ``Pt``; the arrays ``x`` and ``P`` are built
+    from them when read (read-only), so the filters' many states cost no numpy allocation.
 
     Attributes:
         x: (n,) state mean (angles: az rad, el rad, az_dot rad/s, el_dot rad/s;
             range: r m, r_dot m/s).
         P: (n, n) covariance, in the units of x squared.
         time_s: time of validity, s.
+        xt: x as a tuple of n floats.
+        Pt: P as a tuple of n * n floats, row-major.
     """
 
-    x: np.ndarray
-    P: np.ndarray
+    __slots__ = ()
+
+    def __new__(cls, x: np.ndarray, P: np.ndarray, time_s: float) -> GaussianState:  # noqa: N803
+        """A state from (n,) x and (n, n) P (any array-likes); FusionError on a size mismatch."""
+        xt = _floats(x, np.size(x), "GaussianState.x")
+        return _tuple_new(cls, (xt, _floats(P, len(xt) * len(xt), "GaussianState.P"), time_s))
+
+    @classmethod
+    def from_floats(
+        cls,
+        xt: tuple[float, ...],
+        Pt: tuple[float, ...],  # noqa: N803
+        time_s: float,
+    ) -> GaussianState:
+        """A state from n floats of x and n * n floats of P (row-major); no checks."""
+        return _tuple_new(cls, (xt, Pt, time_s))
+
+    @property
+    def x(self) -> np.ndarray:
+        """(n,) state mean (read-only)."""
+        return _readonly(self.xt, (len(self.xt),))
+
+    @property
+    def P(self) -> np.ndarray:  # noqa: N802
+        """(n, n) covariance (read-only)."""
+        n = len(self.xt)
+        return _readonly(self.Pt, (n, n))
+
+    def __repr__(self) -> str:
+        """GaussianState(x=..., P=..., time_s=...)."""
+        return f"GaussianState(x={self.x!r}, P={self.P!r}, time_s={self.time_s!r})"
+
+
+class _LosFields(NamedTuple):
+    camera_id: int
+    image_track_id: int
     time_s: float
+    u_los_t: tuple[float, float, float]
+    azimuth_rad: float
+    elevation_rad: float
+    range_m: float
+    p_rel_t: tuple[float, float, float]
+    J_t: tuple[float, float, float, float]
+    confidence: float
 
 
-@dataclass(frozen=True)
-class LosMeasurement:
-    """An image track unprojected into the ownship-centred NED frame.
+class LosMeasurement(_LosFields):
+    """An image track unprojected into the ownship-centred NED frame (immutable).
+
+    A named tuple of floats; as for :class:`GaussianState`, the arrays are built when read.
 
     Attributes:
         camera_id: camera that saw it.
@@ -112,18 +182,87 @@ class LosMeasurement:
         p_rel_ned: (3,) relative position intruder - ownship, NED, m.
         J_angles_px: (2, 2) Jacobian d(az, el) / d(u, v), rad/px.
         confidence: detector confidence in [0, 1].
+        u_los_t, p_rel_t: u_los_ned, p_rel_ned as 3 floats.
+        J_t: J_angles_px as 4 floats, row-major.
     """
 
-    camera_id: int
-    image_track_id: int
-    time_s: float
-    u_los_ned: np.ndarray
-    azimuth_rad: float
-    elevation_rad: float
-    range_m: float
-    p_rel_ned: np.ndarray
-    J_angles_px: np.ndarray
-    confidence: float
+    __slots__ = ()
+
+    def __new__(
+        cls,
+        camera_id: int,
+        image_track_id: int,
+        time_s: float,
+        u_los_ned: np.ndarray,
+        azimuth_rad: float,
+        elevation_rad: float,
+        range_m: float,
+        p_rel_ned: np.ndarray,
+        J_angles_px: np.ndarray,  # noqa: N803
+        confidence: float,
+    ) -> LosMeasurement:
+        """A measurement from arrays (as the fields are documented)."""
+        return _tuple_new(
+            cls,
+            (
+                camera_id,
+                image_track_id,
+                time_s,
+                _floats(u_los_ned, 3, "LosMeasurement.u_los_ned"),
+                azimuth_rad,
+                elevation_rad,
+                range_m,
+                _floats(p_rel_ned, 3, "LosMeasurement.p_rel_ned"),
+                _floats(J_angles_px, 4, "LosMeasurement.J_angles_px"),
+                confidence,
+            ),
+        )
+
+    @classmethod
+    def from_floats(
+        cls,
+        camera_id: int,
+        image_track_id: int,
+        time_s: float,
+        u_los_t: tuple[float, float, float],
+        azimuth_rad: float,
+        elevation_rad: float,
+        range_m: float,
+        p_rel_t: tuple[float, float, float],
+        J_t: tuple[float, float, float, float],  # noqa: N803
+        confidence: float,
+    ) -> LosMeasurement:
+        """A measurement from floats (the vectors and the Jacobian as tuples, row-major)."""
+        return _tuple_new(
+            cls,
+            (
+                camera_id,
+                image_track_id,
+                time_s,
+                u_los_t,
+                azimuth_rad,
+                elevation_rad,
+                range_m,
+                p_rel_t,
+                J_t,
+                confidence,
+            ),
+        )
+
+    @property
+    def u_los_ned(self) -> np.ndarray:
+        """(3,) unit line of sight, NED (read-only)."""
+        return _readonly(self.u_los_t, (3,))
+
+    @property
+    def p_rel_ned(self) -> np.ndarray:
+        """(3,) relative position, NED, m (read-only)."""
+        return _readonly(self.p_rel_t, (3,))
+
+    @property
+    def J_angles_px(self) -> np.ndarray:  # noqa: N802
+        """(2, 2) Jacobian d(az, el) / d(u, v), rad/px (read-only)."""
+        return _readonly(self.J_t, (2, 2))
 
 
 @dataclass
@@ -159,8 +298,7 @@ class Track:
     range_now: GaussianState | None = None
 
 
-@dataclass(frozen=True)
-class Hypothesis:
+class Hypothesis(NamedTuple):
     """A measurement's association to a track, with the angle prediction it was gated on.
 
     Attributes:

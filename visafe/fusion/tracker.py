@@ -8,6 +8,7 @@ detector's latency is compensated.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import deque
 from collections.abc import Sequence
@@ -52,26 +53,70 @@ def horizontal_estimate(
         time_s: time of the estimate, s.
         confirmed: whether the track is confirmed.
     """
-    az, el, az_dot, el_dot = angle.x.tolist()
-    r, r_dot = rng.x.tolist()
+    v_n0, v_e0 = (float(v) for v in v_own_ne[:2])
+    return _estimate(angle, rng, v_n0, v_e0, track_id, time_s, confirmed)
+
+
+def _estimate(
+    angle: GaussianState,
+    rng: GaussianState,
+    v_own_n: float,
+    v_own_e: float,
+    track_id: int,
+    time_s: float,
+    confirmed: bool,
+) -> IntruderEstimate:
+    """:func:`horizontal_estimate` with the ownship's velocity as two floats."""
+    az, el, az_dot, el_dot = angle.xt
+    r, r_dot = rng.xt
     ce, se = math.cos(el), math.sin(el)
     d = r * ce
     d_dot = r_dot * ce - r * se * el_dot
     ct, st = math.cos(az), math.sin(az)
-    v_n = float(v_own_ne[0]) + d_dot * ct - d * az_dot * st
-    v_e = float(v_own_ne[1]) + d_dot * st + d * az_dot * ct
-    return IntruderEstimate(
-        track_id=track_id,
-        time_s=time_s,
-        d_m=d,
-        theta_rad=az,
-        d_dot_mps=d_dot,
-        theta_dot_rad_s=az_dot,
-        v_int_ne=np.array([v_n, v_e]),
-        chi_int_rad=math.atan2(v_e, v_n),
-        dz_m=r * se,
-        confirmed=confirmed,
+    v_n = v_own_n + d_dot * ct - d * az_dot * st
+    v_e = v_own_e + d_dot * st + d * az_dot * ct
+    fields = {
+        "track_id": track_id,
+        "time_s": time_s,
+        "d_m": d,
+        "theta_rad": az,
+        "d_dot_mps": d_dot,
+        "theta_dot_rad_s": az_dot,
+        "v_int_ne": np.array([v_n, v_e]),
+        "chi_int_rad": math.atan2(v_e, v_n),
+        "dz_m": r * se,
+        "confirmed": confirmed,
+    }
+    if _PLAIN_ESTIMATE:
+        # The frozen dataclass's __init__ sets each field through object.__setattr__
+        # (about 8 us for ten fields here); filling the new instance's __dict__ gives the
+        # same object in about 1 us.
+        est = _object_new(IntruderEstimate)
+        est.__dict__.update(fields)
+        return est
+    return IntruderEstimate(**fields)
+
+
+_object_new = object.__new__
+# The fast path of _estimate is exactly the dataclass's own __init__ only while
+# IntruderEstimate stays a plain (no __slots__, no __post_init__) dataclass of these fields.
+_PLAIN_ESTIMATE = (
+    tuple(f.name for f in dataclasses.fields(IntruderEstimate))
+    == (
+        "track_id",
+        "time_s",
+        "d_m",
+        "theta_rad",
+        "d_dot_mps",
+        "theta_dot_rad_s",
+        "v_int_ne",
+        "chi_int_rad",
+        "dz_m",
+        "confirmed",
     )
+    and not hasattr(IntruderEstimate, "__post_init__")
+    and "__slots__" not in vars(IntruderEstimate)
+)
 
 
 class MultiViewTracker:
@@ -132,6 +177,8 @@ class MultiViewTracker:
         )
         self._odometry_history_s = odometry_history_s
         self._odometry: deque[Odometry] = deque()
+        self._odometry_at_key = math.nan
+        self._odometry_at_value: Odometry | None = None
         self._tracks: list[Track] = []
         self._next_track_id = 1
         self._last_frame_s: dict[int, float] = {}
@@ -148,6 +195,7 @@ class MultiViewTracker:
             self._associator.forget(t)
         self._tracks.clear()
         self._odometry.clear()
+        self._odometry_at_key = math.nan
         self._last_frame_s.clear()
         self._next_track_id = 1
 
@@ -182,12 +230,13 @@ class MultiViewTracker:
             if it.time_s > self._last_frame_s.get(it.camera_id, -math.inf):
                 self._last_frame_s[it.camera_id] = it.time_s
 
-        now: dict[int, tuple[GaussianState, GaussianState]] = {}
+        if not self._tracks:
+            return []
+        predict_angle = self._angle_predictor.predict
+        predict_range = self._range_predictor.predict
         for t in self._tracks:
-            a = self._angle_predictor.predict(t.angle, time_s)
-            r = self._range_predictor.predict(t.range, time_s)
-            t.angle_now, t.range_now = a, r
-            now[t.track_id] = (a, r)
+            t.angle_now = predict_angle(t.angle, time_s)
+            t.range_now = predict_range(t.range, time_s)
         doomed = self._deleter.delete_tracks(self._tracks, time_s)
         if doomed:
             ids = {t.track_id for t in doomed}
@@ -195,12 +244,11 @@ class MultiViewTracker:
                 self._associator.forget(t)
             self._tracks = [t for t in self._tracks if t.track_id not in ids]
 
-        v_own_ne = odometry.v_ned[:2]
-        out = []
-        for t in self._tracks:
-            a, r = now[t.track_id]
-            out.append(horizontal_estimate(a, r, v_own_ne, t.track_id, time_s, t.confirmed))
-        return out
+        v_n, v_e = odometry.v_ned[:2].tolist()
+        return [
+            _estimate(t.angle_now, t.range_now, v_n, v_e, t.track_id, time_s, t.confirmed)  # type: ignore[arg-type]
+            for t in self._tracks
+        ]
 
     def _fresh(self, image_tracks: Sequence[ImageTrack]) -> list[ImageTrack]:
         fresh = []
@@ -216,19 +264,27 @@ class MultiViewTracker:
         return fresh
 
     def _push_odometry(self, odometry: Odometry) -> None:
+        self._odometry_at_key = math.nan  # the history changes: forget the memo
         hist = self._odometry
         hist.append(odometry)
         while len(hist) > 1 and hist[-1].time_s - hist[0].time_s > self._odometry_history_s:
             hist.popleft()
 
     def _odometry_at(self, time_s: float) -> Odometry:
+        """The sample nearest ``time_s`` (the later one of two as near), memoised per call."""
+        if time_s == self._odometry_at_key:
+            return self._odometry_at_value  # type: ignore[return-value]
         hist = self._odometry
         best = hist[-1]
+        best_d = abs(best.time_s - time_s)
         for od in reversed(hist):
-            if abs(od.time_s - time_s) < abs(best.time_s - time_s):
-                best = od
-            elif od.time_s < time_s:
+            t = od.time_s
+            d = abs(t - time_s)
+            if d < best_d:
+                best, best_d = od, d
+            elif t < time_s:
                 break
+        self._odometry_at_key, self._odometry_at_value = time_s, best
         return best
 
     def _process(self, meas: LosMeasurement) -> None:
@@ -249,10 +305,8 @@ class MultiViewTracker:
                 if track.range_rejections >= self.noise.range_reset_after:
                     s_r = self.noise.sigma_log_range * meas.range_m
                     s_rdot = self.noise.sigma_range_rate0_mps
-                    track.range = GaussianState(
-                        x=np.array([meas.range_m, 0.0]),
-                        P=np.diag([s_r * s_r, s_rdot * s_rdot]),
-                        time_s=meas.time_s,
+                    track.range = GaussianState.from_floats(
+                        (meas.range_m, 0.0), (s_r * s_r, 0.0, 0.0, s_rdot * s_rdot), meas.time_s
                     )
                     track.range_rejections = 0
                 else:

@@ -15,10 +15,12 @@ import numpy as np
 from visafe.fusion.states import FusionError, LosMeasurement
 from visafe.types import CameraModel, ImageTrack, Odometry
 
+_measurement = LosMeasurement.from_floats
+
 
 def rotation_ned_body(euler_rad: np.ndarray) -> np.ndarray:
     """R_ned_body (3, 3) from (3,) roll, pitch, yaw (ZYX, NED -> body FRD), rad."""
-    roll, pitch, yaw = (float(a) for a in euler_rad)
+    roll, pitch, yaw = np.asarray(euler_rad, dtype=float).tolist()
     cr, sr = math.cos(roll), math.sin(roll)
     cp, sp = math.cos(pitch), math.sin(pitch)
     cy, sy = math.cos(yaw), math.sin(yaw)
@@ -62,17 +64,34 @@ class PinholeUnprojector(Unprojector):
     """Pinhole unprojection with the detector's range (no lens distortion)."""
 
     def __init__(self) -> None:
-        self._cache_key: tuple[float, float, float] | None = None
+        self._cache_key: tuple[float, ...] | None = None
         self._cache_R = np.eye(3)
+        # camera_id -> (camera, (cx, cy, fx, fy), t_body_cam as 3 floats or None,
+        #               attitude key, R_ned_cam as 9 floats for that attitude)
+        self._cams: dict[int, list] = {}
 
     def _rotation(self, odometry: Odometry) -> np.ndarray:
         """R_ned_body of ``odometry``, cached for consecutive calls with the same attitude."""
-        e = odometry.euler_rad
-        key = (float(e[0]), float(e[1]), float(e[2]))
+        key = tuple(odometry.euler_rad.tolist())
         if key != self._cache_key:
-            self._cache_R = rotation_ned_body(e)
+            self._cache_R = rotation_ned_body(odometry.euler_rad)
             self._cache_key = key
         return self._cache_R
+
+    def _camera(self, camera: CameraModel) -> list:
+        """The camera's cached intrinsics and offset (rebuilt if another model has its id)."""
+        entry = self._cams.get(camera.camera_id)
+        if entry is None or entry[0] is not camera:
+            t = tuple(np.asarray(camera.t_body_cam_m, dtype=float).tolist())
+            entry = [
+                camera,
+                (camera.cx_px, camera.cy_px, camera.fx_px, camera.fy_px),
+                t if any(v != 0.0 for v in t) else None,
+                None,
+                [],
+            ]
+            self._cams[camera.camera_id] = entry
+        return entry
 
     def unproject(
         self, image_track: ImageTrack, camera: CameraModel, odometry: Odometry
@@ -87,27 +106,30 @@ class PinholeUnprojector(Unprojector):
                 f"image_track.camera_id: {image_track.camera_id}; allowed: {camera.camera_id} "
                 "(the camera passed with it)"
             )
-        if not (image_track.range_m > 0.0 and math.isfinite(image_track.range_m)):
-            raise FusionError(
-                f"image_track.range_m: {image_track.range_m!r}; allowed: a finite value > 0"
-            )
+        range_m = image_track.range_m
+        if not (range_m > 0.0 and math.isfinite(range_m)):
+            raise FusionError(f"image_track.range_m: {range_m!r}; allowed: a finite value > 0")
         R_ned_body = self._rotation(odometry)
-        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = (
-            R_ned_body @ camera.R_body_cam
-        ).tolist()
-        x = (float(image_track.center_px[0]) - camera.cx_px) / camera.fx_px
-        y = (float(image_track.center_px[1]) - camera.cy_px) / camera.fy_px
+        entry = self._camera(camera)
+        if entry[3] is not self._cache_key:
+            # R_ned_cam = R_ned_body R_body_cam, once per camera and attitude.
+            entry[4] = (R_ned_body @ camera.R_body_cam).ravel().tolist()
+            entry[3] = self._cache_key
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = entry[4]
+        cx, cy, fx, fy = entry[1]
+        u, v = image_track.center_px.tolist()
+        x = (u - cx) / fx
+        y = (v - cy) / fy
         # Unnormalised ray n = R_ned_cam [x, y, 1] and the camera's line of sight.
         nn = r00 * x + r01 * y + r02
         ne = r10 * x + r11 * y + r12
         nd = r20 * x + r21 * y + r22
         h2 = nn * nn + ne * ne
         g = h2 + nd * nd
-        k = image_track.range_m / math.sqrt(g)
+        k = range_m / math.sqrt(g)
         pn, pe, pd = k * nn, k * ne, k * nd
-        t = camera.t_body_cam_m
-        if t[0] != 0.0 or t[1] != 0.0 or t[2] != 0.0:
-            tn, te, td = (R_ned_body @ t).tolist()
+        if entry[2] is not None:
+            tn, te, td = (R_ned_body @ camera.t_body_cam_m).tolist()
             pn, pe, pd = pn + tn, pe + te, pd + td
         hp = math.hypot(pn, pe)
         rng = math.sqrt(hp * hp + pd * pd)
@@ -119,29 +141,22 @@ class PinholeUnprojector(Unprojector):
         # d(az, el)/d(u, v) through n: daz/dn = [-ne, nn, 0] / h^2,
         # del/dn = [nd nn / h, nd ne / h, -h] / g, dn/du = R_ned_cam[:, 0] / fx, etc.
         h = math.sqrt(h2)
-        fx, fy = camera.fx_px, camera.fy_px
         a_n, a_e = -ne / h2, nn / h2
         e_n, e_e, e_d = nd * nn / (h * g), nd * ne / (h * g), -h / g
-        J = np.array(
-            [
-                [(a_n * r00 + a_e * r10) / fx, (a_n * r01 + a_e * r11) / fy],
-                [
-                    (e_n * r00 + e_e * r10 + e_d * r20) / fx,
-                    (e_n * r01 + e_e * r11 + e_d * r21) / fy,
-                ],
-            ]
-        )
-        p_rel_ned = np.array([pn, pe, pd])
-        u_los_ned = p_rel_ned / rng
-        return LosMeasurement(
-            camera_id=image_track.camera_id,
-            image_track_id=image_track.track_id,
-            time_s=image_track.time_s,
-            u_los_ned=u_los_ned,
-            azimuth_rad=az,
-            elevation_rad=el,
-            range_m=rng,
-            p_rel_ned=p_rel_ned,
-            J_angles_px=J,
-            confidence=image_track.confidence,
+        return _measurement(
+            image_track.camera_id,
+            image_track.track_id,
+            image_track.time_s,
+            (pn / rng, pe / rng, pd / rng),
+            az,
+            el,
+            rng,
+            (pn, pe, pd),
+            (
+                (a_n * r00 + a_e * r10) / fx,
+                (a_n * r01 + a_e * r11) / fy,
+                (e_n * r00 + e_e * r10 + e_d * r20) / fx,
+                (e_n * r01 + e_e * r11 + e_d * r21) / fy,
+            ),
+            image_track.confidence,
         )

@@ -16,14 +16,14 @@ import numpy as np
 
 from visafe.fusion.states import GaussianState, LosMeasurement, wrap_angle
 
+_tuple_new = tuple.__new__
+
 
 class Updater(ABC):
     """Corrects a predicted state with one measurement."""
 
     @abstractmethod
-    def normalised_innovation(
-        self, prediction: GaussianState, measurement: LosMeasurement
-    ) -> float:
+    def normalised_innovation(self, prediction: GaussianState, measurement: LosMeasurement) -> float:
         """Squared Mahalanobis distance of the measurement's innovation (NIS), dimensionless."""
 
     @abstractmethod
@@ -50,23 +50,22 @@ class AngleUpdater(Updater):
         self, prediction: GaussianState, measurement: LosMeasurement
     ) -> tuple[float, float, float, float, float, float]:
         """Innovation nu (2) and the inverse innovation covariance S^-1 (i00, i01, i10, i11)."""
-        (j00, j01), (j10, j11) = measurement.J_angles_px.tolist()
+        j00, j01, j10, j11 = measurement.J_t
         v = self._var_px
-        P = prediction.P
-        x = prediction.x
-        nu0 = wrap_angle(measurement.azimuth_rad - float(x[0]))
-        nu1 = measurement.elevation_rad - float(x[1])
+        P = prediction.Pt
+        x = prediction.xt
+        nu0 = wrap_angle(measurement.azimuth_rad - x[0])
+        nu1 = measurement.elevation_rad - x[1]
         r01 = v * (j00 * j10 + j01 * j11)
-        s00 = float(P[0, 0]) + v * (j00 * j00 + j01 * j01)
-        s01 = float(P[0, 1]) + r01
-        s10 = float(P[1, 0]) + r01
-        s11 = float(P[1, 1]) + v * (j10 * j10 + j11 * j11)
+        n = len(x)
+        s00 = P[0] + v * (j00 * j00 + j01 * j01)
+        s01 = P[1] + r01
+        s10 = P[n] + r01
+        s11 = P[n + 1] + v * (j10 * j10 + j11 * j11)
         det = s00 * s11 - s01 * s10
         return nu0, nu1, s11 / det, -s01 / det, -s10 / det, s00 / det
 
-    def normalised_innovation(
-        self, prediction: GaussianState, measurement: LosMeasurement
-    ) -> float:
+    def normalised_innovation(self, prediction: GaussianState, measurement: LosMeasurement) -> float:
         """NIS of the angle innovation (2 degrees of freedom)."""
         nu0, nu1, i00, i01, i10, i11 = self._innovation(prediction, measurement)
         return nu0 * (i00 * nu0 + i01 * nu1) + nu1 * (i10 * nu0 + i11 * nu1)
@@ -74,7 +73,7 @@ class AngleUpdater(Updater):
     def update(self, prediction: GaussianState, measurement: LosMeasurement) -> GaussianState:
         """Return the posterior angle state; azimuth wrapped to [-pi, pi)."""
         nu0, nu1, i00, i01, i10, i11 = self._innovation(prediction, measurement)
-        if prediction.P.shape != (4, 4):
+        if len(prediction.xt) != 4:
             P = prediction.P
             PHt = P[:, :2]  # P H^T with H = [I 0]
             K = PHt @ np.array([[i00, i01], [i10, i11]])
@@ -85,10 +84,8 @@ class AngleUpdater(Updater):
             P_new *= 0.5
             return GaussianState(x=x, P=P_new, time_s=prediction.time_s)
         # Unrolled for the 4-state filter (symmetric P): K = P H^T S^-1, P' = P - K H P.
-        (p00, p01, p02, p03), (_, p11, p12, p13), (_, _, p22, p23), (_, _, _, p33) = (
-            prediction.P.tolist()
-        )
-        x0, x1, x2, x3 = prediction.x.tolist()
+        p00, p01, p02, p03, _, p11, p12, p13, _, _, p22, p23, _, _, _, p33 = prediction.Pt
+        x0, x1, x2, x3 = prediction.xt
         k00, k01 = p00 * i00 + p01 * i10, p00 * i01 + p01 * i11
         k10, k11 = p01 * i00 + p11 * i10, p01 * i01 + p11 * i11
         k20, k21 = p02 * i00 + p12 * i10, p02 * i01 + p12 * i11
@@ -103,24 +100,20 @@ class AngleUpdater(Updater):
         n22 = p22 - k20 * p02 - k21 * p12
         n23 = p23 - k20 * p03 - k21 * p13
         n33 = p33 - k30 * p03 - k31 * p13
-        P_new = np.array(
-            [
-                [n00, n01, n02, n03],
-                [n01, n11, n12, n13],
-                [n02, n12, n22, n23],
-                [n03, n13, n23, n33],
-            ]
-        )
         az = wrap_angle(x0 + k00 * nu0 + k01 * nu1)
-        x = np.array(
-            [
-                az,
-                x1 + k10 * nu0 + k11 * nu1,
-                x2 + k20 * nu0 + k21 * nu1,
-                x3 + k30 * nu0 + k31 * nu1,
-            ]
+        return _tuple_new(
+            GaussianState,
+            (
+                (
+                    az,
+                    x1 + k10 * nu0 + k11 * nu1,
+                    x2 + k20 * nu0 + k21 * nu1,
+                    x3 + k30 * nu0 + k31 * nu1,
+                ),
+                (n00, n01, n02, n03, n01, n11, n12, n13, n02, n12, n22, n23, n03, n13, n23, n33),
+                prediction.time_s,
+            ),
         )
-        return GaussianState(x=x, P=P_new, time_s=prediction.time_s)
 
 
 class LogRangeUpdater(Updater):
@@ -136,28 +129,31 @@ class LogRangeUpdater(Updater):
     def _innovation(
         self, prediction: GaussianState, measurement: LosMeasurement
     ) -> tuple[float, float, float]:
-        r = float(prediction.x[0])
+        r = prediction.xt[0]
         nu = math.log(measurement.range_m) - math.log(r)
-        S = float(prediction.P[0, 0]) / (r * r) + self._var
+        S = prediction.Pt[0] / (r * r) + self._var
         return nu, S, r
 
-    def normalised_innovation(
-        self, prediction: GaussianState, measurement: LosMeasurement
-    ) -> float:
+    def normalised_innovation(self, prediction: GaussianState, measurement: LosMeasurement) -> float:
         """NIS of the log-range innovation (1 degree of freedom)."""
         nu, S, _ = self._innovation(prediction, measurement)
         return nu * nu / S
 
     def update(self, prediction: GaussianState, measurement: LosMeasurement) -> GaussianState:
         """Return the posterior range state."""
-        (p00, p01), (p10, p11) = prediction.P.tolist()
-        r, r_dot = prediction.x.tolist()
+        p00, p01, p10, p11 = prediction.Pt
+        r, r_dot = prediction.xt
         nu = math.log(measurement.range_m) - math.log(r)
         S = p00 / (r * r) + self._var
         # H = [1/r, 0]: P H^T = [p00, p10] / r, H P = [p00, p01] / r.
         h0, h1 = p00 / r, p10 / r
         k0, k1 = h0 / S, h1 / S
         off = 0.5 * ((p01 - k0 * p01 / r) + (p10 - k1 * h0))
-        P_new = np.array([[p00 - k0 * h0, off], [off, p11 - k1 * p01 / r]])
-        x = np.array([r + k0 * nu, r_dot + k1 * nu])
-        return GaussianState(x=x, P=P_new, time_s=prediction.time_s)
+        return _tuple_new(
+            GaussianState,
+            (
+                (r + k0 * nu, r_dot + k1 * nu),
+                (p00 - k0 * h0, off, off, p11 - k1 * p01 / r),
+                prediction.time_s,
+            ),
+        )

@@ -53,3 +53,31 @@ def test_random_weights_load_and_run(tmp_path):
         det.process(0, f[1].astype(float), 2.0)
     with pytest.raises(DetectionError, match="weights"):
         AirTrackDetector(tmp_path / "missing.pt")
+
+
+def _cands(centers, boxes, scores):
+    from visafe.detection.model import RawDetections
+
+    c = np.asarray(centers, float)
+    return RawDetections(c, np.asarray(boxes, float), np.asarray(scores, float), c.copy(),
+                         np.full(len(c), 100.0))
+
+
+def test_select_detections_thresholds_large_box_rule_and_suppression():
+    from visafe.detection.detector import DetectorConfig, select_detections
+
+    cand = _cands([[100, 100], [110, 104], [300, 300], [500, 500]],
+                  [[60, 30], [8, 6], [40, 20], [6, 6]], [0.9, 0.6, 0.8, 0.5])
+    prob = np.array([0.2, 0.9, 0.1, 0.9])
+    plain = DetectorConfig(heat_threshold=0.4, classifier_threshold=0.5)
+    assert select_detections(cand, prob, plain).tolist() == [False, True, False, True]
+    large = DetectorConfig(heat_threshold=0.4, classifier_threshold=0.5, large_box_px=32.0,
+                           large_heat_threshold=0.7)
+    assert select_detections(cand, prob, large).tolist() == [True, True, True, True]
+    both = DetectorConfig(heat_threshold=0.4, classifier_threshold=0.5, large_box_px=32.0,
+                          large_heat_threshold=0.7, suppress_inside_box=True)
+    # the second lies inside the first's 60 x 30 box: a part of the same near target
+    keep = select_detections(cand, np.array([0.95, 0.9, 0.1, 0.9]), both)
+    assert keep.tolist() == [True, False, True, True]
+    with pytest.raises(DetectionError, match="large_box_px"):
+        DetectorConfig(large_box_px=-1.0)

@@ -63,3 +63,20 @@ def test_motion_gate_rescues_a_poor_offset_prediction():
     assert b[0].track_id == a[0].track_id and b[0].confirmed
     far = trk.update(*_one((300, 300), (300, 300)))
     assert far[0].track_id != a[0].track_id
+
+
+@pytest.mark.parametrize("predict", [True, False])
+def test_near_fast_crosser_keeps_one_track_only_with_the_image_velocity(predict):
+    # A near target crossing 50 -> 80 px per frame; the offset head sees no motion (its
+    # predicted previous centre is the current one), so only the motion gate can pair it.
+    cfg = TrackerConfig(gate_px=12.0, gate_box_factor=0.5, motion_gate_px=40.0,
+                        predict_velocity=predict)
+    trk = ImageTracker(cfg)
+    u, ids = 100.0, []
+    for step in (0.0, 50.0, 56.0, 62.0, 68.0, 74.0, 80.0):
+        u += step
+        ids.append(trk.update(*_one((u, 300), (u, 300), wh=(30.0, 12.0)))[0].track_id)
+    if predict:
+        assert len(set(ids)) == 1
+    else:
+        assert len(set(ids)) > 1  # 62 px > 40 + 0.5 * 30: the track breaks

@@ -463,3 +463,46 @@ def test_range_predictor_matches_the_generic_matrix_form() -> None:
     fast = RangePredictor(2.0).predict(prior, 0.6666)
     generic = ConstantVelocityPredictor(1, 2.0).predict(prior, 0.6666)
     assert np.allclose(fast.P, generic.P, rtol=1e-12) and np.allclose(fast.x, generic.x)
+
+
+# --- the float-backed states ----------------------------------------------------------
+
+
+def test_states_are_immutable_float_tuples_with_array_views() -> None:
+    from visafe.fusion.states import LosMeasurement
+
+    s = GaussianState(np.array([1.0, 2.0]), np.array([[4.0, 1.0], [1.0, 9.0]]), 0.5)
+    assert s.xt == (1.0, 2.0) and s.Pt == (4.0, 1.0, 1.0, 9.0) and s.time_s == 0.5
+    assert s.P.shape == (2, 2) and s.P[1, 1] == 9.0 and np.array_equal(s.x, [1.0, 2.0])
+    with pytest.raises(ValueError, match="read-only"):
+        s.x[0] = 3.0
+    with pytest.raises(AttributeError):
+        s.time_s = 1.0  # type: ignore[misc]
+    assert GaussianState.from_floats(s.xt, s.Pt, 0.5) == s
+    with pytest.raises(FusionError, match="GaussianState.P"):
+        GaussianState(np.zeros(4), np.eye(2), 0.0)
+    m = _measurement(0.2, 1.0)
+    assert isinstance(m, LosMeasurement) and m.J_angles_px.shape == (2, 2)
+    assert np.array_equal(m.u_los_ned, los_from_angles(0.2, 0.0))
+    assert m.J_t == tuple((np.eye(2) / F_PX).ravel())
+    with pytest.raises(AttributeError):
+        m.range_m = 1.0  # type: ignore[misc]
+    with pytest.raises(FusionError, match="J_angles_px"):
+        LosMeasurement(0, 1, 0.0, np.ones(3), 0.0, 0.0, 1.0, np.ones(3), np.eye(3), 1.0)
+
+
+def test_fast_estimate_is_the_dataclass_constructor() -> None:
+    import dataclasses
+
+    from visafe.fusion import tracker as tracker_module
+    from visafe.types import IntruderEstimate
+
+    assert tracker_module._PLAIN_ESTIMATE  # the fast path is the one in use
+    a = GaussianState(np.array([0.3, 0.05, 0.01, -0.002]), np.eye(4), 2.0)
+    r = GaussianState(np.array([180.0, -12.0]), np.eye(2), 2.0)
+    fast = horizontal_estimate(a, r, np.array([10.0, 1.0]), 4, 2.0, True)
+    ref = IntruderEstimate(**{f.name: getattr(fast, f.name) for f in dataclasses.fields(fast)})
+    assert type(fast) is IntruderEstimate and vars(fast).keys() == vars(ref).keys()
+    assert repr(fast) == repr(ref)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        fast.d_m = 1.0  # type: ignore[misc]
