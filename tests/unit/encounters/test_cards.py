@@ -22,7 +22,8 @@ def test_builtin_cards_cover_table_one() -> None:
     assert set(builtin_card_ids()) == EXPECTED_IDS
     e1 = load_card("E1")
     assert e1.id == "E1-above"
-    assert (e1.intruder.platform, e1.intruder.speed_mps, e1.intruder.geometry) == ("multirotor", 10.0, "head-on")
+    assert (e1.intruder.platform, e1.intruder.speed_mps, e1.intruder.geometry) == (
+        "multirotor", 10.0, "head-on")
     assert load_card("e1-below").intruder.horizon == "below"
     e4 = load_card("E4")
     assert (e4.intruder.platform, e4.intruder.speed_mps) == ("vtol", 30.0)

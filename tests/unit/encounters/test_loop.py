@@ -31,7 +31,8 @@ def test_nominal_e1_loses_separation_and_rates_are_exact() -> None:
     assert abs(r.separation_min_m - r.miss_distance_nominal_m) < 2.0
     assert r.hroc_mps == pytest.approx(-20.0, abs=1.5)
     ticks = [t for t, _ in factory.made[0].setpoints]
-    assert all(b - a == 12 for a, b in zip(ticks, ticks[1:]))  # 50 Hz control on the 600 Hz tick
+    # 50 Hz control on the 600 Hz tick
+    assert all(b - a == 12 for a, b in zip(ticks, ticks[1:], strict=False))
     assert factory.made[0].closed
     t = run.log.column("t_s")
     assert t[1] - t[0] == pytest.approx(1 / 50)
