@@ -22,6 +22,7 @@ The goal of issue 10 is under 30 minutes for the 24,000 runs on this 2-core mach
 from __future__ import annotations
 
 import os
+import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -59,6 +60,28 @@ def _quiet(_text: str) -> None:
     pass
 
 
+def _spin(n: int) -> float:
+    """A pure-Python CPU-bound loop; returns its wall time, s."""
+    t0 = time.perf_counter()
+    x = 0
+    for i in range(n):
+        x += i * i
+    return time.perf_counter() - t0
+
+
+def machine_scaling(n: int = 10_000_000) -> float:
+    """Throughput of 2 independent CPU-bound processes over 1: the ceiling of any 2-worker engine."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    ones, boths = [], []
+    with ProcessPoolExecutor(2) as pool:
+        pool.submit(_spin, 1000).result()  # start both workers
+        for _ in range(3):  # alternated, medians: the host's speed drifts
+            ones.append(pool.submit(_spin, n).result())
+            boths.append(max(f.result() for f in [pool.submit(_spin, n), pool.submit(_spin, n)]))
+    return 2.0 * statistics.median(ones) / statistics.median(boths)
+
+
 def run(quick: bool) -> list[dict]:
     runs = 2 if quick else 5
     perception = _perception()
@@ -93,6 +116,10 @@ def run(quick: bool) -> list[dict]:
     except ImportError:
         rows.append({"benchmark": "campaign batch, ray engine", "value": "n/a", "unit": "",
                      "note": "ray not installed (pip install 'visafe-sim[ray]')"})
+    ceiling = machine_scaling()
+    rows.append({"benchmark": "machine: 2 independent CPU-bound processes vs 1", "value": ceiling,
+                 "unit": "x", "note": "pure-Python loop; the ceiling of any 2-worker speed-up "
+                                      "on this machine"})
     for engine in engines:
         rates: dict[int, float] = {}
         for workers in (1, 2):
