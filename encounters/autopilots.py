@@ -35,20 +35,13 @@ def ownship_factory(autopilot: str, sitl_bin: Path | None = None, sitl_params: P
         return embedded_ownship
     if autopilot not in AUTOPILOTS:
         raise VisafeSimError(f"--autopilot {autopilot}: allowed: {', '.join(AUTOPILOTS)}")
-    from sitl.ardupilot import ArduPilotOwnship, ArduPilotOwnshipConfig, SitlConfigError
-    from sitl.ardupilot.process import find_default_params, resolve_binary
+    from sitl.ardupilot import ArduPilotOwnship, ArduPilotOwnshipConfig
 
     if autopilot == "ardupilot-lockstep":
         return _lockstep_factory(sitl_bin, sitl_params, instance)
     if not 0.1 <= speedup <= 100.0:
         raise VisafeSimError(f"--speedup {speedup}: allowed [0.1, 100]")
-    if not 0 <= instance <= 50:
-        raise VisafeSimError(f"--instance {instance}: allowed 0-50")
-    try:
-        binary = resolve_binary(sitl_bin)
-        find_default_params(binary, sitl_params)
-    except SitlConfigError as exc:
-        raise VisafeSimError(str(exc)) from None
+    binary = _checked_binary(sitl_bin, sitl_params, instance)
 
     def make(card: Card, seeds: RunSeeds) -> Ownship:
         del seeds  # SITL's own noise is the autopilot's
@@ -63,9 +56,22 @@ def _lockstep_factory(sitl_bin: Path | None, sitl_params: Path | None,
                       instance: int) -> OwnshipFactory:
     """The lockstep SITL ownship's factory (the card's wind and the run's turbulence seed)."""
     from encounters.simulation import site_of, wind_of
+    from sitl.lockstep import ArduPilotLockstepOwnship, LockstepOwnshipConfig
+
+    binary = _checked_binary(sitl_bin, sitl_params, instance)
+
+    def make(card: Card, seeds: RunSeeds) -> Ownship:
+        return ArduPilotLockstepOwnship(LockstepOwnshipConfig(
+            site=site_of(card), wind=wind_of(card), binary=binary, params_dir=sitl_params,
+            instance=instance, turbulence_seed=seeds.ownship_turbulence_seed))
+
+    return make
+
+
+def _checked_binary(sitl_bin: Path | None, sitl_params: Path | None, instance: int) -> Path:
+    """The SITL binary (``--sitl-bin`` or ``$VISAFE_ARDUCOPTER``), checked with its defaults."""
     from sitl.ardupilot import SitlConfigError
     from sitl.ardupilot.process import find_default_params, resolve_binary
-    from sitl.lockstep import ArduPilotLockstepOwnship, LockstepOwnshipConfig
 
     if not 0 <= instance <= 50:
         raise VisafeSimError(f"--instance {instance}: allowed 0-50")
@@ -74,10 +80,4 @@ def _lockstep_factory(sitl_bin: Path | None, sitl_params: Path | None,
         find_default_params(binary, sitl_params)
     except SitlConfigError as exc:
         raise VisafeSimError(str(exc)) from None
-
-    def make(card: Card, seeds: RunSeeds) -> Ownship:
-        return ArduPilotLockstepOwnship(LockstepOwnshipConfig(
-            site=site_of(card), wind=wind_of(card), binary=binary, params_dir=sitl_params,
-            instance=instance, turbulence_seed=seeds.ownship_turbulence_seed))
-
-    return make
+    return binary

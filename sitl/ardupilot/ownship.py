@@ -32,6 +32,7 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
+from typing import Self
 
 import numpy as np
 
@@ -95,7 +96,32 @@ SLOW_DOWN_EVERY_S = 2.0
 """Autopilot seconds between two slow-downs (SIM_SPEEDUP takes effect within a frame)."""
 
 
-class ArduPilotOwnship:
+class SitlOwnshipBase:
+    """What the SITL ownships share: a context manager, and the check of the SITL process."""
+
+    process: SitlProcess | None
+
+    def close(self) -> None:
+        """Stop SITL and release everything (idempotent)."""
+        raise NotImplementedError
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()
+
+    def _process_check(self) -> str | None:
+        """None while SITL runs, else one line on how it ended (for the adapter's faults)."""
+        proc = self.process
+        if proc is None or proc.running():
+            return None
+        tail = " | ".join(proc.output()[-3:])
+        return f"SITL exited (code {proc.returncode}){': ' + tail if tail else ''}"
+
+
+class ArduPilotOwnship(SitlOwnshipBase):
     """ArduCopter SITL (hexa, default parameters) flown through DroneKit; an ``Ownship``."""
 
     def __init__(self, config: ArduPilotOwnshipConfig) -> None:
@@ -117,15 +143,6 @@ class ArduPilotOwnship:
         self._last_slow_down_ap_s = -math.inf
         self._lag_warned = False
 
-    # -- context manager
-
-    def __enter__(self) -> ArduPilotOwnship:
-        return self
-
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
-        self.close()
-
     # -- protocol
 
     @property
@@ -138,13 +155,6 @@ class ArduPilotOwnship:
         if self.process is not None and self.process.banner():
             return str(self.process.banner())
         return "ArduCopter SITL (not started)"
-
-    def _process_check(self) -> str | None:
-        proc = self.process
-        if proc is None or proc.running():
-            return None
-        tail = " | ".join(proc.output()[-3:])
-        return f"SITL exited (code {proc.returncode}){': ' + tail if tail else ''}"
 
     def _start(self, p_home_ned: np.ndarray, yaw_rad: float, height_m: float) -> None:
         cfg = self.config

@@ -53,13 +53,13 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from types import TracebackType
 
 import numpy as np
 
 from aircraft.geodesy import Site
 from aircraft.wind import CALM, Wind
 from sitl.ardupilot.adapter import AdapterTimeouts, DroneKitAdapter
+from sitl.ardupilot.ownship import SitlOwnshipBase
 from sitl.ardupilot.process import SitlConfig, SitlHome, find_default_params, resolve_binary
 from sitl.lockstep.physics import (
     PHYSICS_RATE_HZ,
@@ -161,7 +161,7 @@ _CMD_TAKEOFF = 22  # MAV_CMD_NAV_TAKEOFF
 _MAV_RESULT_ACCEPTED = 0
 
 
-class ArduPilotLockstepOwnship:
+class ArduPilotLockstepOwnship(SitlOwnshipBase):
     """ArduCopter SITL flying the JSBSim X6 through the JSON backend; an ``Ownship``."""
 
     def __init__(self, config: LockstepOwnshipConfig) -> None:
@@ -191,15 +191,6 @@ class ArduPilotLockstepOwnship:
         self._acks: list[tuple[int, int]] = []
         self._spt_len: int | None = None
 
-    # -- context manager
-
-    def __enter__(self) -> ArduPilotLockstepOwnship:
-        return self
-
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
-        self.close()
-
     # -- protocol
 
     @property
@@ -211,13 +202,6 @@ class ArduPilotLockstepOwnship:
         if base is None and self.process is not None:
             base = self.process.banner()
         return f"{base or 'ArduCopter SITL (not started)'} {MODE_NAME} JSON {PHYSICS_RATE_HZ} Hz"
-
-    def _process_check(self) -> str | None:
-        proc = self.process
-        if proc is None or proc.running():
-            return None
-        tail = " | ".join(proc.output()[-3:])
-        return f"SITL exited (code {proc.returncode}){': ' + tail if tail else ''}"
 
     def _start(self, p_home_ned: np.ndarray, yaw_rad: float, height_m: float) -> None:
         cfg = self.config
