@@ -40,17 +40,20 @@ resume). One driver at a time may work in a directory (``DIR/.batch.lock``).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import fnmatch
 import hashlib
 import importlib
 import os
+import signal
 import sys
 import tempfile
+import threading
 import time
 import traceback
 from collections import deque
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
@@ -596,6 +599,42 @@ def _run_ray(tasks: list[Task], run_fn: str | Callable[..., Any], workers: int,
             ray.shutdown()
 
 
+class BatchTerminated(KeyboardInterrupt):
+    """SIGTERM reached the batch driver; handled like Ctrl-C.
+
+    The pool is stopped, every finished run is already in the store, ``--resume`` continues.
+    """
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt() -> Iterator[None]:
+    """While the batch runs in the main thread, turn SIGTERM into :class:`BatchTerminated`."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum: int, frame: Any) -> None:
+        raise BatchTerminated
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _dispatch(todo: list[Task], engine: str, workers: int, ray_address: str | None,
+              run_fn: str | Callable[..., Any], record: _Recorder) -> None:
+    if not todo:
+        return
+    if engine == "ray":
+        _run_ray(todo, run_fn, workers, ray_address, record)
+    elif workers == 0:
+        _run_serial(todo, run_fn, record)
+    else:
+        _run_local(todo, run_fn, workers, record)
+
+
 def run_batch(spec: BatchSpec, out_dir: Path, *, workers: int = 2, engine: str = "local",
               ray_address: str | None = None, resume: bool = False,
               run_fn: str | Callable[..., Any] = DEFAULT_RUN_FUNCTION,
@@ -656,14 +695,8 @@ def run_batch(spec: BatchSpec, out_dir: Path, *, workers: int = 2, engine: str =
         bar = _make_bar(total, already, progress)
         record = _Recorder(store, out_dir, {t.key: t for t in tasks}, bar)
         try:
-            if not todo:
-                pass
-            elif engine == "ray":
-                _run_ray(todo, run_fn, workers, ray_address, record)
-            elif workers == 0:
-                _run_serial(todo, run_fn, record)
-            else:
-                _run_local(todo, run_fn, workers, record)
+            with _sigterm_as_interrupt():
+                _dispatch(todo, engine, workers, ray_address, run_fn, record)
         finally:
             bar.close()
         for line in check_shared_nominal(store, tasks):
@@ -766,18 +799,19 @@ def spec_from_args(args: argparse.Namespace) -> BatchSpec:
 
 
 def cmd_batch(args: argparse.Namespace) -> int:
-    """``visafe-sim batch``: run, print a summary (and the tables); 130 when interrupted."""
+    """``visafe-sim batch``: run, print a summary (and the tables); 130 on Ctrl-C, 143 on SIGTERM."""
     spec = spec_from_args(args)
     try:
         summary = run_batch(spec, args.out, workers=args.workers, engine=args.engine,
                             ray_address=args.ray_address, resume=args.resume,
                             run_fn=args.run_function, progress=not args.no_progress)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
         counts = _counts(args.out)
-        sys.stderr.write(f"visafe-sim: interrupted; {counts['ok']} finished runs are kept in "
+        how = "terminated (SIGTERM)" if isinstance(exc, BatchTerminated) else "interrupted"
+        sys.stderr.write(f"visafe-sim: {how}; {counts['ok']} finished runs are kept in "
                          f"{args.out}; continue with: visafe-sim batch --resume --out "
                          f"{args.out}\n")
-        return 130
+        return 143 if isinstance(exc, BatchTerminated) else 130
     print(f"batch: {summary.ran} runs in {summary.wall_time_s:.1f} s "
           f"({summary.runs_per_s:.2f} runs/s): {summary.ok} ok, {summary.errors} errors; "
           f"{summary.already_done} were already done; store {args.out / 'results.sqlite'}")

@@ -253,6 +253,7 @@ def _check_complete(out: Path) -> None:
 @pytest.mark.parametrize("sig", [
     pytest.param(signal.SIGKILL, id="kill-9"),
     pytest.param(signal.SIGINT, id="ctrl-c", marks=pytest.mark.slow),
+    pytest.param(signal.SIGTERM, id="sigterm"),
 ])
 def test_batch_killed_mid_way_resumes_with_nothing_lost_or_duplicated(tmp_path, sig):
     out = tmp_path / "batch"
@@ -262,8 +263,10 @@ def test_batch_killed_mid_way_resumes_with_nothing_lost_or_duplicated(tmp_path, 
         if sig == signal.SIGKILL:
             os.killpg(proc.pid, signal.SIGKILL)  # the driver and its workers, like a crash
         else:
-            os.kill(proc.pid, signal.SIGINT)  # Ctrl-C reaches the driver
+            os.kill(proc.pid, sig)  # Ctrl-C or a service manager's SIGTERM reaches the driver
         proc.wait(timeout=60)
+        if sig == signal.SIGTERM:  # handled: the driver stops its pool and exits by itself
+            assert b"BatchTerminated" in proc.stderr.read()
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
