@@ -1,4 +1,4 @@
-"""Lockstep SITL real-time factor (truth perception) beside the free-running SITL figure.
+"""Lockstep SITL real-time factor (truth and rendered perception) beside free-running SITL.
 
 Needs ``VISAFE_ARDUCOPTER`` (else the rows say n/a). Both autopilots fly E1 nominal, truth
 perception, one run each (``--quick`` and full run the same: a SITL boot costs ~20-40 s).
@@ -78,7 +78,8 @@ class _Timed:
         return (self.last_tick - self.tick0) / TICK_HZ
 
 
-def _fly(autopilot: str, instance: int) -> _Timed:
+def _fly(autopilot: str, instance: int, perception: str = "truth",
+         policy: str = "nominal") -> _Timed:
     from encounters.autopilots import ownship_factory
     from encounters.cards import load_card
     from encounters.simulation import run_encounter
@@ -90,7 +91,11 @@ def _fly(autopilot: str, instance: int) -> _Timed:
         made.append(_Timed(base(card, seeds)))
         return made[-1]
 
-    run_encounter(load_card("E1"), policy="nominal", run_index=0, ownship_factory=factory)
+    card = load_card("E1", [f"perception.mode={perception}"])
+    run = run_encounter(card, policy=policy, run_index=0, ownship_factory=factory)
+    close = getattr(run.perception, "close", None)
+    if close is not None:
+        close()
     return made[-1]
 
 
@@ -110,6 +115,14 @@ def run(quick: bool) -> list[dict]:
     rows.append({"benchmark": "lockstep SITL E1 nominal truth, CPU-bound factor",
                  "value": lock.sim_s / cpu if cpu > 0 else float("nan"), "unit": "x real time",
                  "note": f"CPU: loop+physics {lock.cpu_s:.1f} s, SITL {lock.sitl_cpu_s:.1f} s"})
+    rend = _fly("ardupilot-lockstep", 23, perception="rendered", policy="visafe")
+    load_r = os.getloadavg()[0]
+    rows.append({"benchmark": "lockstep SITL E1 visafe rendered (2 cameras at 8 Hz), "
+                              "real-time factor",
+                 "value": rend.sim_s / rend.wall_s, "unit": "x real time",
+                 "note": f"{rend.sim_s:.0f} s in {rend.wall_s:.1f} s wall (renderer, detector, "
+                         f"fusion, CBF on the lockstep clock), load {load_r:.1f}; CPU loop "
+                         f"{rend.cpu_s:.1f} s, SITL {rend.sitl_cpu_s:.1f} s"})
     free = _fly("ardupilot", 22)
     load2 = os.getloadavg()[0]
     rows.append({"benchmark": "free-running SITL (speed-up 10) E1 nominal truth, real-time factor",
