@@ -539,10 +539,18 @@ class SitlProcess:
                                         daemon=True)
         self._reader.start()
         try:
+            self.spawned(self._proc.pid)
             self._wait_ready(cfg.ready_timeout_s)
         except BaseException:
             self.stop()
             raise
+
+    def spawned(self, pid: int) -> None:
+        """Hook called as soon as the binary runs, before the wait for its MAVLink port.
+
+        Nothing by default; the lockstep SITL binds its physics socket here (SITL's start-up
+        already waits on physics frames). An exception stops the process.
+        """
 
     def _read_output(self) -> None:
         assert self._proc is not None and self._proc.stdout is not None

@@ -42,7 +42,6 @@ class LockstepSitlProcess(SitlProcess):
         cmd[cmd.index("--model") + 1] = JSON_MODEL
         return cmd
 
-    def _wait_ready(self, timeout_s: float) -> None:
-        if self.pid is not None:
-            self._on_spawn(self.pid)
-        super()._wait_ready(timeout_s)
+    def spawned(self, pid: int) -> None:
+        """Serve the physics socket from the moment the binary runs (see the module docstring)."""
+        self._on_spawn(pid)
