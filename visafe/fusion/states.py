@@ -202,20 +202,11 @@ class LosMeasurement(_LosFields):
         confidence: float,
     ) -> LosMeasurement:
         """A measurement from arrays (as the fields are documented)."""
-        return _tuple_new(
-            cls,
-            (
-                camera_id,
-                image_track_id,
-                time_s,
-                _floats(u_los_ned, 3, "LosMeasurement.u_los_ned"),
-                azimuth_rad,
-                elevation_rad,
-                range_m,
-                _floats(p_rel_ned, 3, "LosMeasurement.p_rel_ned"),
-                _floats(J_angles_px, 4, "LosMeasurement.J_angles_px"),
-                confidence,
-            ),
+        return cls.from_floats(
+            camera_id, image_track_id, time_s,
+            _floats(u_los_ned, 3, "LosMeasurement.u_los_ned"), azimuth_rad, elevation_rad,
+            range_m, _floats(p_rel_ned, 3, "LosMeasurement.p_rel_ned"),
+            _floats(J_angles_px, 4, "LosMeasurement.J_angles_px"), confidence,
         )
 
     @classmethod
