@@ -6,8 +6,10 @@ adapter needs: heartbeats (ArduCopter custom modes), the parameter protocol, COM
 with COMMAND_ACKs (message interval, request message, mode, arm, takeoff, land), streams of
 SYS_STATUS / GPS_RAW_INT / EKF_STATUS_REPORT, LOCAL_POSITION_NED and ATTITUDE at the requested
 intervals, on a time_boot_ms clock that runs ``speedup`` times faster than the wall clock.
-It flies a point mass: velocity setpoints (type mask 1479) with a first-order lag and
-GUID_TIMEOUT (3 s); position targets; take-off climbs at 2.5 m/s.
+It flies a point mass (the lag integrated exactly, late messages carrying the state of their
+stamp, so a loaded machine delays it but does not bend its track): velocity setpoints
+(type mask 1479) with a first-order lag and GUID_TIMEOUT (3 s); position targets; take-off
+climbs at 2.5 m/s.
 
 Fault switches: ``refuse_mode``, ``refuse_arm``, ``armable_after_s`` (None: never),
 ``silent`` (stop sending anything: link loss), ``freeze_position`` (LOCAL_POSITION_NED stops
@@ -54,6 +56,7 @@ class MavTty(mavutil.mavfile):
 
 GUIDED = 4
 LAND = 9
+VELOCITY_LAG_S = 0.5  # the point mass's first-order velocity lag, s
 STABILIZE = 0
 
 
@@ -197,7 +200,9 @@ class FakeArduCopter:
                     self._send(m.attitude_encode(stamp, 0.0, -0.03 * self.v[0], self.yaw, 0.0,
                                                  0.0, self.yaw_rate))
                 elif not self.freeze_position:
-                    self._send(m.local_position_ned_encode(stamp, *self.p, *self.v))
+                    # a late message carries the position of its stamp, not of now
+                    p_at_stamp = self.p - self.v * (t - stamp * 1e-3)
+                    self._send(m.local_position_ned_encode(stamp, *p_at_stamp, *self.v))
             self._next[name] = nxt
 
     def _physics(self, dt: float, t: float) -> None:
@@ -233,9 +238,11 @@ class FakeArduCopter:
                     self.yaw_rate = 0.0
                 v_cmd = self.v_target
                 self.yaw += self.yaw_rate * dt
-            alpha = 1.0 - math.exp(-dt / 0.5)
-            self.v += (v_cmd - self.v) * alpha
-            self.p += self.v * dt
+            # the lag's exact solution over dt: a thread starved under load takes one long
+            # step that lands where many short ones would have
+            decay = math.exp(-dt / VELOCITY_LAG_S)
+            self.p += v_cmd * dt + (self.v - v_cmd) * (VELOCITY_LAG_S * (1.0 - decay))
+            self.v = v_cmd + (self.v - v_cmd) * decay
 
     # -- incoming
 
