@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import os
+import random
 import signal
 import sqlite3
 import subprocess
@@ -212,14 +213,15 @@ DRIVER = textwrap.dedent("""
     from encounters.batch import BatchSpec, run_batch
     from tests.unit.encounters.run_double import RUN_FUNCTION
     run_batch(BatchSpec(cards=("E1", "E4"), runs=8), Path(sys.argv[1]), workers=2,
-              run_fn=RUN_FUNCTION, progress=False)
+              run_fn=RUN_FUNCTION, progress=False, resume=sys.argv[2:] == ["--resume"])
 """)
 TOTAL = 3 * 2 * 8
 
 
-def _start_driver(out: Path, sleep_s: str) -> subprocess.Popen:
+def _start_driver(out: Path, sleep_s: str, resume: bool = False) -> subprocess.Popen:
     env = {**os.environ, "RUN_DOUBLE_SLEEP_S": sleep_s}
-    return subprocess.Popen([sys.executable, "-c", DRIVER, str(out)], cwd=ROOT, env=env,
+    args = [str(out)] + (["--resume"] if resume else [])
+    return subprocess.Popen([sys.executable, "-c", DRIVER, *args], cwd=ROOT, env=env,
                             start_new_session=True, stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE)
 
@@ -280,6 +282,32 @@ def test_batch_killed_mid_way_resumes_with_nothing_lost_or_duplicated(tmp_path, 
     _check_complete(out)
     after = {r[:5]: r[6] for r in _store_rows(out)}
     assert all(after[k] == v for k, v in before.items())  # finished rows were not redone
+
+
+def test_batch_killed_at_random_points_again_and_again_loses_and_duplicates_nothing(tmp_path):
+    """kill -9 of the driver and its workers three times, each at a random moment."""
+    rng = random.Random(20261213)  # the kill points: after a random number of rows, plus a
+    out = tmp_path / "batch"       # random fraction of a run, so a kill can land mid-write
+    before: dict[tuple, str] = {}
+    for attempt in range(3):
+        proc = _start_driver(out, "0.15", resume=attempt > 0)
+        try:
+            _wait_for_rows(out, len(before) + rng.randint(1, 8), proc)
+            time.sleep(rng.uniform(0.0, 0.15))
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(timeout=60)
+        finally:
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait()
+        rows = {r[:5]: r[6] for r in _store_rows(out)}
+        assert len(rows) == len(_store_rows(out)) < TOTAL
+        assert all(rows[k] == v for k, v in before.items())  # finished rows stay as they were
+        before = rows
+    summary = run_batch(BatchSpec(cards=("E1", "E4"), runs=8), out, workers=0,
+                        run_fn=RUN_FUNCTION, resume=True, progress=False)
+    assert (summary.already_done, summary.ran) == (len(before), TOTAL - len(before))
+    _check_complete(out)
 
 
 def _parser() -> argparse.ArgumentParser:
