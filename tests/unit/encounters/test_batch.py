@@ -208,7 +208,9 @@ def test_engine_ray_gives_the_local_results(tmp_path):
 
 
 DRIVER = textwrap.dedent("""
-    import sys
+    import signal, sys
+    # Ctrl-C as in a terminal, even when the suite runs as a background job (SIGINT ignored)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     from pathlib import Path
     from encounters.batch import BatchSpec, run_batch
     from tests.unit.encounters.run_double import RUN_FUNCTION

@@ -374,7 +374,9 @@ def test_cleanup_when_the_run_is_interrupted_or_killed(params_dir: Path, tmp_pat
     """Ctrl-C of the run (atexit stops SITL) and a crash of the run (PR_SET_PDEATHSIG)."""
     pidfile = tmp_path / "pids"
     runner = textwrap.dedent(f"""
-        import os, sys, time
+        import os, signal, sys, time
+        # Ctrl-C as in a terminal, even when the suite runs as a background job (SIGINT ignored)
+        signal.signal(signal.SIGINT, signal.default_int_handler)
         sys.path.insert(0, {str(Path.cwd())!r})
         from pathlib import Path
         from sitl.ardupilot.process import SitlConfig, SitlHome, SitlProcess
