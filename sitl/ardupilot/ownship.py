@@ -97,13 +97,42 @@ SLOW_DOWN_EVERY_S = 2.0
 
 
 class SitlOwnshipBase:
-    """What the SITL ownships share: a context manager, and the check of the SITL process."""
+    """What the SITL ownships share: firmware string, teardown, context manager, process check."""
 
     process: SitlProcess | None
+    adapter: DroneKitAdapter | None
+    _closed: bool
+    _version: str | None
+
+    def _firmware(self) -> str:
+        """The link's firmware string, else the last one it gave, else SITL's banner."""
+        if self.adapter is not None:
+            self._version = self.adapter.version
+        if self._version is not None:
+            return self._version
+        banner = self.process.banner() if self.process is not None else None
+        return str(banner) if banner else "ArduCopter SITL (not started)"
 
     def close(self) -> None:
-        """Stop SITL and release everything (idempotent)."""
-        raise NotImplementedError
+        """Close the link and stop SITL, with each ownship's own steps around them; idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        adapter, self.adapter = self.adapter, None
+        if adapter is not None:
+            self._version = adapter.version
+        self._before_link_closes(adapter)
+        if adapter is not None:
+            adapter.close()
+        if self.process is not None:
+            self.process.stop()
+        self._after_sitl_stops()
+
+    def _before_link_closes(self, adapter: DroneKitAdapter | None) -> None:
+        """Hook: the last step while the link (None if it never opened) is still up."""
+
+    def _after_sitl_stops(self) -> None:
+        """Hook: release what outlives SITL."""
 
     def __enter__(self) -> Self:
         return self
@@ -148,13 +177,7 @@ class ArduPilotOwnship(SitlOwnshipBase):
     @property
     def autopilot_version(self) -> str:
         """Firmware string from the autopilot's banner / AUTOPILOT_VERSION."""
-        if self.adapter is not None:
-            self._version = self.adapter.version
-        if self._version is not None:
-            return self._version
-        if self.process is not None and self.process.banner():
-            return str(self.process.banner())
-        return "ArduCopter SITL (not started)"
+        return self._firmware()
 
     def _start(self, p_home_ned: np.ndarray, yaw_rad: float, height_m: float) -> None:
         cfg = self.config
@@ -287,17 +310,8 @@ class ArduPilotOwnship(SitlOwnshipBase):
         """The autopilot's own clock (time_boot_ms), s."""
         return None if self.adapter is None else self.adapter.autopilot_time_s
 
-    def close(self) -> None:
-        """Land (if configured), close the link and stop SITL; idempotent."""
-        if self._closed:
-            return
-        self._closed = True
-        adapter, self.adapter = self.adapter, None
-        if adapter is not None:
-            if self.config.land_on_close:
-                with contextlib.suppress(OwnshipFault):
-                    adapter.land()
-            self._version = adapter.version
-            adapter.close()
-        if self.process is not None:
-            self.process.stop()
+    def _before_link_closes(self, adapter: DroneKitAdapter | None) -> None:
+        """Land first if the config says so."""
+        if adapter is not None and self.config.land_on_close:
+            with contextlib.suppress(OwnshipFault):
+                adapter.land()

@@ -196,12 +196,7 @@ class ArduPilotLockstepOwnship(SitlOwnshipBase):
     @property
     def autopilot_version(self) -> str:
         """Firmware string plus the mode: 'ArduCopter V4.7.0-dev (...) lockstep JSON 800 Hz'."""
-        if self.adapter is not None:
-            self._version = self.adapter.version
-        base = self._version
-        if base is None and self.process is not None:
-            base = self.process.banner()
-        return f"{base or 'ArduCopter SITL (not started)'} {MODE_NAME} JSON {PHYSICS_RATE_HZ} Hz"
+        return f"{self._firmware()} {MODE_NAME} JSON {PHYSICS_RATE_HZ} Hz"
 
     def _start(self, p_home_ned: np.ndarray, yaw_rad: float, height_m: float) -> None:
         cfg = self.config
@@ -519,21 +514,13 @@ class ArduPilotLockstepOwnship(SitlOwnshipBase):
         """The lockstep clock (physics = SITL time since SITL started), s."""
         return None if self.physics is None else self.physics.time_s
 
-    def close(self) -> None:
-        """Close the link, stop SITL and the physics; idempotent."""
-        if self._closed:
-            return
-        self._closed = True
-        adapter, self.adapter = self.adapter, None
-        if adapter is not None:
-            self._version = adapter.version
+    def _before_link_closes(self, adapter: DroneKitAdapter | None) -> None:
+        """Let the physics run free (it answers while DroneKit closes: SITL not stuck mid-frame)."""
         if self.physics is not None:
-            # keep answering while DroneKit closes, so SITL is not stuck mid-frame
             with contextlib.suppress(LockstepError):
                 self.physics.start_free_run()
-        if adapter is not None:
-            adapter.close()
-        if self.process is not None:
-            self.process.stop()
+
+    def _after_sitl_stops(self) -> None:
+        """Close the physics socket."""
         if self.physics is not None:
             self.physics.close()
