@@ -347,13 +347,12 @@ class _Hexarotor(JSBSimAircraft):
         lockstep SITL's JSON physics frames.
         """
         v = self.read_state_floats()
-        return np.array(v[9:12]), np.array([g() * _FT for g in self._specific_force])
+        return np.array(v[9:12]), np.array(self.specific_force_floats())
 
     def specific_force_floats(self) -> tuple[float, float, float]:
         """Specific force at the CG, body FRD, m/s^2, as plain floats.
 
-        The same values as :meth:`imu`'s second array, without building arrays (the lockstep
-        SITL reads it every physics frame).
+        :meth:`imu`'s second array as floats (the lockstep SITL reads it every physics frame).
         """
         fx, fy, fz = self._specific_force
         return fx() * _FT, fy() * _FT, fz() * _FT
