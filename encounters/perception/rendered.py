@@ -293,7 +293,8 @@ class RenderedPipeline:
         for c in self._cameras:
             self._was_rendered[c] = c in by_camera
             if c not in by_camera:
-                false = tuple(self._false_alarms(self._models[c], time_s))
+                false = tuple(self._model.draw_false_alarms(
+                    self._models[c], self._rng, time_s, self._new_false_id))
                 tracks.extend(false)
                 by_camera[c] = (None, false)
         for c in self._cameras:
@@ -325,26 +326,10 @@ class RenderedPipeline:
             return found
         return [replace(it, track_id=it.track_id + base) for it in found]
 
-    def _false_alarms(self, camera: CameraModel, time_s: float) -> list[ImageTrack]:
-        """The surrogate's false alarms of one unseen frame (its model, this run's generator)."""
-        m = self._model
-        if m.false_alarms_per_frame <= 0.0:
-            return []
-        out = []
-        lo_r, hi_r = m.false_alarm_range_m
-        lo_s, hi_s = m.false_alarm_size_px
-        for _ in range(int(self._rng.poisson(m.false_alarms_per_frame))):
-            size = float(self._rng.uniform(lo_s, hi_s)) / math.sqrt(2.0)
-            center = np.array([self._rng.uniform(0.0, camera.width_px),
-                               self._rng.uniform(0.0, camera.height_px)])
-            tid = self._next_false_id[camera.camera_id]
-            self._next_false_id[camera.camera_id] = tid + 1
-            out.append(ImageTrack(
-                camera_id=camera.camera_id, time_s=time_s, track_id=tid, center_px=center,
-                box_wh_px=np.array([size, size]), confidence=float(self._rng.uniform(0.5, 1.0)),
-                range_m=float(math.exp(self._rng.uniform(math.log(lo_r), math.log(hi_r)))),
-            ))
-        return out
+    def _new_false_id(self, camera_id: int) -> int:
+        tid = self._next_false_id[camera_id]
+        self._next_false_id[camera_id] = tid + 1
+        return tid
 
     def estimates(self, tick: int, time_s: float, odometry: Odometry) -> list[IntruderEstimate]:
         """Fuse the image tracks released by now; return (and keep) the confirmed tracks."""

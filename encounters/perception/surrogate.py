@@ -19,7 +19,7 @@ import bisect
 import json
 import math
 from collections import deque
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
@@ -328,6 +328,37 @@ class SurrogateSensorModel:
         z = (np.asarray(size_px, dtype=float) - offset) / self.scale_px
         p = min(1.0, plateau) / (1.0 + np.exp(-np.clip(z, -60.0, 60.0)))
         return float(p) if np.ndim(p) == 0 else p
+
+    def draw_false_alarms(
+        self, cam: CameraModel, rng: np.random.Generator, time_s: float,
+        new_id: Callable[[int], int],
+    ) -> list[ImageTrack]:
+        """One camera frame's false image tracks, numbered by ``new_id(camera_id)``.
+
+        A Poisson count, each uniform in the image, log-uniform in range, uniform in size.
+        """
+        if self.false_alarms_per_frame <= 0.0:
+            return []
+        n = int(rng.poisson(self.false_alarms_per_frame))
+        out = []
+        lo_r, hi_r = self.false_alarm_range_m
+        lo_s, hi_s = self.false_alarm_size_px
+        for _ in range(n):
+            size = float(rng.uniform(lo_s, hi_s))
+            out.append(
+                ImageTrack(
+                    camera_id=cam.camera_id,
+                    time_s=time_s,
+                    track_id=new_id(cam.camera_id),
+                    center_px=np.array(
+                        [rng.uniform(0.0, cam.width_px), rng.uniform(0.0, cam.height_px)]
+                    ),
+                    box_wh_px=np.array([size, size]) / math.sqrt(2.0),
+                    confidence=float(rng.uniform(0.5, 1.0)),
+                    range_m=float(math.exp(rng.uniform(math.log(lo_r), math.log(hi_r)))),
+                )
+            )
+        return out
 
     def fusion_noise(self, base: FusionNoise | None = None) -> FusionNoise:
         """Return the fusion's noise matched to this sensor model (angle and range noise)."""
@@ -735,7 +766,7 @@ class SurrogatePerception:
                 for key, link in self._links.items():
                     if key[0] == cid and key[1] not in hit:
                         link[1] += 1
-            out.extend(self._false_alarms(cam, rng, time_s))
+            out.extend(m.draw_false_alarms(cam, rng, time_s, self._new_id))
         return out
 
     def _image_track_id(self, camera_id: int, intruder: int) -> int:
@@ -750,33 +781,6 @@ class SurrogatePerception:
         i = self._next_id[camera_id]
         self._next_id[camera_id] = i + 1
         return i
-
-    def _false_alarms(
-        self, cam: CameraModel, rng: np.random.Generator, time_s: float
-    ) -> list[ImageTrack]:
-        m = self.model
-        if m.false_alarms_per_frame <= 0.0:
-            return []
-        n = int(rng.poisson(m.false_alarms_per_frame))
-        out = []
-        lo_r, hi_r = m.false_alarm_range_m
-        lo_s, hi_s = m.false_alarm_size_px
-        for _ in range(n):
-            size = float(rng.uniform(lo_s, hi_s))
-            out.append(
-                ImageTrack(
-                    camera_id=cam.camera_id,
-                    time_s=time_s,
-                    track_id=self._new_id(cam.camera_id),
-                    center_px=np.array(
-                        [rng.uniform(0.0, cam.width_px), rng.uniform(0.0, cam.height_px)]
-                    ),
-                    box_wh_px=np.array([size, size]) / math.sqrt(2.0),
-                    confidence=float(rng.uniform(0.5, 1.0)),
-                    range_m=float(math.exp(rng.uniform(math.log(lo_r), math.log(hi_r)))),
-                )
-            )
-        return out
 
     def update(
         self,
