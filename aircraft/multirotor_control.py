@@ -166,8 +166,17 @@ def hexa_x_positions(arm_m: float, z_m: float = 0.0) -> tuple[tuple[float, float
     out = []
     for ang in (90.0, -90.0, -30.0, 150.0, 30.0, -150.0):
         a = math.radians(ang)
-        out.append((arm_m * math.cos(a), arm_m * math.sin(a), z_m))
+        out.append((_exact_zero(arm_m * math.cos(a), arm_m), _exact_zero(arm_m * math.sin(a), arm_m), z_m))
     return tuple(out)
+
+
+def _exact_zero(value: float, scale: float) -> float:
+    """value, or exactly 0.0 where it is rounding noise (|value| <= 1e-12 scale) of a zero.
+
+    cos(pi/2) in floating point is 6.1e-17, not 0; left in, such noise reaches the generated
+    JSBSim files as coefficients that differ from machine to machine.
+    """
+    return 0.0 if abs(value) <= 1e-12 * abs(scale) else value
 
 
 HEXA_X_SPIN_DIR: tuple[int, ...] = (1, -1, 1, -1, -1, 1)
@@ -262,16 +271,36 @@ def mixer_matrix(rotors: HexaRotorParams) -> np.ndarray:
 
     Allocation rows: total thrust (body -z), roll L = sum(-y_i T_i), pitch M = sum(x_i T_i),
     yaw N = sum(-s_i k_Q/k_T T_i).
+
+    The result must be the same bytes on every machine (it is printed into the generated
+    systems files), so it is not taken from LAPACK's SVD, whose last bits depend on the BLAS
+    build: when the four allocation rows are mutually orthogonal, as they are for a symmetric
+    frame such as the hexa-X, the pseudo-inverse is exactly B^T diag(1 / |row_j|^2), computed
+    here in plain IEEE arithmetic, and entries that are zero in exact arithmetic (below 1e-12 of
+    their column's largest) are exactly 0.0. Other frames fall back to numpy's pinv.
     """
-    b = np.array(
-        [
-            [1.0] * 6,
-            [-p[1] for p in rotors.positions_body_m],
-            [p[0] for p in rotors.positions_body_m],
-            [-s * rotors.torque_per_thrust_m for s in rotors.spin_dir],
-        ]
+    rows = [
+        [1.0] * 6,
+        [-p[1] for p in rotors.positions_body_m],
+        [p[0] for p in rotors.positions_body_m],
+        [-s * rotors.torque_per_thrust_m for s in rotors.spin_dir],
+    ]
+    norms2 = [math.fsum(v * v for v in row) for row in rows]
+    orthogonal = all(
+        abs(math.fsum(a * b for a, b in zip(rows[i], rows[j], strict=True)))
+        <= 1e-12 * math.sqrt(norms2[i] * norms2[j])
+        for i in range(4)
+        for j in range(i + 1, 4)
     )
-    return np.linalg.pinv(b)
+    if not orthogonal:
+        return np.linalg.pinv(np.array(rows))
+    mix = np.empty((6, 4))
+    for j, row in enumerate(rows):
+        column = [v / norms2[j] for v in row]
+        scale = max(abs(v) for v in column)
+        for i, v in enumerate(column):
+            mix[i, j] = _exact_zero(v, scale) + 0.0  # + 0.0: no "-0.0" in the files
+    return mix
 
 
 def hexa_system_xml(

@@ -65,7 +65,7 @@
       <function> <pow> <max> <value> 0.0 </value> <sum>
         <product> <value> 1.083333333e+03 </value> <property> fcs/hexa/thrust-cmd-n </property> </product>
         <product> <value> -3.824654310e+03 </value> <property> fcs/hexa/p-moment-nm </property> </product>
-        <product> <value> 2.278699080e-12 </value> <property> fcs/hexa/q-moment-nm </property> </product>
+        <product> <value> 0.000000000e+00 </value> <property> fcs/hexa/q-moment-nm </property> </product>
         <product> <value> -3.095238095e+04 </value> <property> fcs/hexa/r-moment-nm </property> </product>
       </sum> </max> <value> 0.5 </value> </pow> </function>
       <clipto> <min> 0.0 </min> <max> 650.000000 </max> </clipto>
@@ -75,7 +75,7 @@
       <function> <pow> <max> <value> 0.0 </value> <sum>
         <product> <value> 1.083333333e+03 </value> <property> fcs/hexa/thrust-cmd-n </property> </product>
         <product> <value> 3.824654310e+03 </value> <property> fcs/hexa/p-moment-nm </property> </product>
-        <product> <value> -3.324275536e-12 </value> <property> fcs/hexa/q-moment-nm </property> </product>
+        <product> <value> 0.000000000e+00 </value> <property> fcs/hexa/q-moment-nm </property> </product>
         <product> <value> 3.095238095e+04 </value> <property> fcs/hexa/r-moment-nm </property> </product>
       </sum> </max> <value> 0.5 </value> </pow> </function>
       <clipto> <min> 0.0 </min> <max> 650.000000 </max> </clipto>
@@ -233,8 +233,8 @@
     </fcs_function>
     <fcs_function name="fcs/hexa/pitch-lbfft">
       <function> <sum>
-        <product> <value> 3.936099196e-21 </value> <property> fcs/hexa/rotor[0]/omega-rad_sec </property> <property> fcs/hexa/rotor[0]/omega-rad_sec </property> </product>
-        <product> <value> 3.936099196e-21 </value> <property> fcs/hexa/rotor[1]/omega-rad_sec </property> <property> fcs/hexa/rotor[1]/omega-rad_sec </property> </product>
+        <product> <value> 0.000000000e+00 </value> <property> fcs/hexa/rotor[0]/omega-rad_sec </property> <property> fcs/hexa/rotor[0]/omega-rad_sec </property> </product>
+        <product> <value> 0.000000000e+00 </value> <property> fcs/hexa/rotor[1]/omega-rad_sec </property> <property> fcs/hexa/rotor[1]/omega-rad_sec </property> </product>
         <product> <value> 5.566930641e-05 </value> <property> fcs/hexa/rotor[2]/omega-rad_sec </property> <property> fcs/hexa/rotor[2]/omega-rad_sec </property> </product>
         <product> <value> -5.566930641e-05 </value> <property> fcs/hexa/rotor[3]/omega-rad_sec </property> <property> fcs/hexa/rotor[3]/omega-rad_sec </property> </product>
         <product> <value> 5.566930641e-05 </value> <property> fcs/hexa/rotor[4]/omega-rad_sec </property> <property> fcs/hexa/rotor[4]/omega-rad_sec </property> </product>

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -15,6 +16,7 @@ from aircraft.multirotor_control import (
     command_for_thrust,
     limit_accel_corner_xy,
     limit_accel_xy,
+    mixer_matrix,
     sqrt_controller,
     thrust_fraction,
 )
@@ -73,11 +75,48 @@ def test_trimmed_reset_at_speed_holds_velocity() -> None:
     assert abs(s.altitude_m - 30.0) < 0.1
 
 
+_NUMBER = re.compile(r"[-+]?\d+\.\d+(?:e[-+]\d+)?")
+
+
+def _split_numbers(text: str) -> tuple[list[str], list[float]]:
+    return _NUMBER.split(text), [float(v) for v in _NUMBER.findall(text)]
+
+
 def test_generated_systems_files_are_current() -> None:
+    # The words must match exactly and the printed numbers to their printing precision (10
+    # significant digits): a stale file fails, a last-digit flip of a generator's rounding does not.
     for path, text in systems_files().items():
-        assert path.read_text() == text, (
-            f"{path} is stale: python3 -m aircraft.multirotor write-systems"
-        )
+        hint = f"{path} is stale: python3 -m aircraft.multirotor write-systems"
+        words_file, numbers_file = _split_numbers(path.read_text())
+        words_gen, numbers_gen = _split_numbers(text)
+        assert words_file == words_gen, hint
+        assert len(numbers_file) == len(numbers_gen), hint
+        for got, want in zip(numbers_file, numbers_gen, strict=True):
+            assert got == pytest.approx(want, rel=2e-9, abs=0.0), hint
+            assert (got == 0.0) == (want == 0.0), hint  # exact zeros stay exact
+
+
+def test_mixer_is_exact_and_matches_the_pseudo_inverse() -> None:
+    for cls in (M600Intruder, X6Ownship):
+        mix = mixer_matrix(cls.ROTORS)
+        rows = np.array([
+            [1.0] * 6,
+            [-p[1] for p in cls.ROTORS.positions_body_m],
+            [p[0] for p in cls.ROTORS.positions_body_m],
+            [-s * cls.ROTORS.torque_per_thrust_m for s in cls.ROTORS.spin_dir],
+        ])
+        np.testing.assert_allclose(mix, np.linalg.pinv(rows), rtol=1e-12, atol=1e-14)
+        # rotors 1 and 2 sit on the pitch axis (90 and -90 deg): no pitch share, exactly
+        assert mix[0, 2] == 0.0 and mix[1, 2] == 0.0
+        assert not np.signbit(mix[mix == 0.0]).any()
+        assert cls.ROTORS.positions_body_m[0][0] == 0.0
+
+
+def test_generated_systems_text_has_no_rounding_noise() -> None:
+    for path, text in systems_files().items():
+        _, numbers = _split_numbers(text)
+        tiny = [v for v in numbers if v != 0.0 and abs(v) < 1e-9]
+        assert not tiny, f"{path.name}: coefficients that are rounding noise of a zero: {tiny[:4]}"
 
 
 def test_design_inertia_matches_model(hexa: M600Intruder | X6Ownship) -> None:
