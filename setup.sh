@@ -1,6 +1,11 @@
 #!/usr/bin/env bash
 # Install the project (and, with --test, its test tools) into the current Python.
-# The torch build is pinned in constraints.txt (this machine's on-disk 2.13.0 CPU build).
+# Every package is pinned by requirements-lock.txt, the lock of the whole dependency set
+# (transitive included) that CI passed with; it is made by pip-tools from pyproject.toml and
+# constraints.txt (the torch pin: this machine's on-disk 2.13.0 CPU build):
+#   pip-compile --extra test --extra ray --constraint constraints.txt --strip-extras \
+#     --no-emit-index-url --no-emit-trusted-host --no-emit-find-links \
+#     --output-file requirements-lock.txt pyproject.toml
 # The offscreen renderer needs EGL and Mesa (Debian: libegl1 libegl-mesa0 libgl1-mesa-dri);
 # they are installed with apt-get when missing and this runs as root, else named.
 set -euo pipefail
@@ -15,4 +20,4 @@ if ! ldconfig -p 2>/dev/null | grep -q 'libEGL.so.1'; then
     echo "setup.sh: libEGL.so.1 not found: install EGL + Mesa (e.g. libegl1 libegl-mesa0 libgl1-mesa-dri) for the renderer" >&2
   fi
 fi
-python3 -m pip install --quiet --disable-pip-version-check -c constraints.txt -e ".${extras}"
+python3 -m pip install --quiet --disable-pip-version-check -c requirements-lock.txt -e ".${extras}"
