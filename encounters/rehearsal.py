@@ -2,12 +2,19 @@
 
 A field card (``encounters/field_cards/E1.toml`` ... ``E5.toml``: the paper's flight tests at
 their real sites) is an ordinary card whose ``[randomise]`` block states the crew's timing and
-position tolerances and whose ``[expect]`` block states the go/no-go (abort) criteria. The
-rehearsal flies it ``--runs`` times across those tolerances with both policies on the same
-seeds (a batch in ``--out``, resumable), then prints:
+position tolerances and whose ``[expect]`` block states the go/no-go (abort) criteria. Both
+are required: a card without a criterion, or without a tolerance, is not a field card and is
+refused before anything flies (exit 2), since a rehearsal of it would judge nothing or fly one
+plan many times (:func:`require_field_card`). The rehearsal flies it ``--runs`` times across
+those tolerances with both policies on the same seeds (a batch in ``--out``, resumable), then
+prints:
 
-- go/no-go per criterion of ``[expect]`` (evaluated as in ``visafe-sim check`` on the runs of
-  ``expect.policy``), and GO only when every criterion holds and every run finished;
+- GO / NO-GO / INCONCLUSIVE per criterion of ``[expect]`` (evaluated as in ``visafe-sim check``
+  on the runs of ``expect.policy``: a probability is decided on its 95 % Clopper-Pearson
+  bound, and a criterion with no value to judge is inconclusive, see
+  :mod:`encounters.criteria`), and the decision: NO-GO when a criterion fails or the
+  reaction time available is shorter than the need (a WARNING), else INCONCLUSIVE when a
+  criterion is inconclusive (with the runs that would decide it), else GO;
 - the reaction-time profile: d_max = 163.2 l (``aircraft.dimensions(platform)
   .reliable_detection_range_m``: 287 m for the hexarotor intruder, 525 m for the VTOL),
   the closure rate of each run's plan and the reaction time available d_max / closure
@@ -31,7 +38,8 @@ The warning compares the need with the worst reaction time available: over the d
 and the corners of the speed tolerances (:func:`envelope_corners`), whichever is less.
 
 Finally it writes the batch's HTML report (``--out``/report.html) with this rehearsal's
-summary at its top, and ``rehearsal.txt``. Exit code 0 = GO, 1 = NO-GO.
+summary at its top, and ``rehearsal.txt``. Exit code 0 = GO, 1 = NO-GO, 3 = INCONCLUSIVE,
+2 = bad input (not a field card, an unusable ``--out``), found before anything flies.
 """
 
 from __future__ import annotations
@@ -53,7 +61,8 @@ from encounters.batch import (
     run_batch,
 )
 from encounters.cards import Card, load_card, with_value
-from encounters.checks import CriterionResult, check_records
+from encounters.checks import CriterionResult, check_records, expect_is_empty, require_gate
+from encounters.criteria import EXIT_FAIL, Verdict
 from encounters.errors import CardError, VisafeSimError
 from encounters.seeding import randomise, run_seeds
 from encounters.store import ResultStore
@@ -62,7 +71,8 @@ from encounters.tables import compute_tables, format_rows, paper_reference
 CONFIRM_FRAMES = 3
 AUTOPILOT_T10_S = 0.77
 MARGIN_FACTOR = 1.5
-EXIT_NO_GO = 1
+EXIT_NO_GO = EXIT_FAIL
+DECISIONS = {Verdict.PASS: "GO", Verdict.FAIL: "NO-GO", Verdict.INCONCLUSIVE: "INCONCLUSIVE"}
 
 
 def field_cards_dir() -> Path:
@@ -85,6 +95,28 @@ def resolve_field_card(ref: str) -> str:
             return str(field_cards_dir() / f"{stem}.toml")
     raise CardError(ref, "", "unknown field card; shipped field cards: "
                              + ", ".join(field_card_ids()) + " (or give a .toml path)")
+
+
+def require_field_card(card: Card) -> None:
+    """Refuse (exit 2) a card that is not a field card: no go/no-go criterion or no tolerance.
+
+    A field card needs an ``[expect]`` block with at least one criterion (and no
+    ``p_nmac_max = 0``, which no rehearsal can show) and a ``[randomise]`` block with the
+    crew's tolerances.
+    """
+    missing = []
+    if expect_is_empty(card.expect):
+        missing.append("[expect] sets no go/no-go criterion")
+    if not card.randomise:
+        missing.append("[randomise] states no tolerance")
+    if missing:
+        raise VisafeSimError(
+            f"{card.source}: not a field card ({'; '.join(missing)}): a field card needs an "
+            "[expect] block with at least one go/no-go criterion (min_separation_m, "
+            "p_nmac_max, max_violations, hroc_min_mps, min_vertical_separation_m, "
+            "max_wind_mps, min_reaction_margin_s) and a [randomise] block with the crew's "
+            "tolerances; shipped field cards: " + ", ".join(field_card_ids()))
+    require_gate(card)
 
 
 def closure_rate_mps(card: Card) -> float:
@@ -204,14 +236,26 @@ def format_profile(card: Card, p: ReactionProfile) -> str:
 
 @dataclass(frozen=True)
 class Rehearsal:
-    """The outcome of a rehearsal: criteria, profile, text and whether it is a GO."""
+    """The outcome of a rehearsal: criteria, profile, text and the decision.
+
+    Attributes:
+        verdict: PASS = GO, FAIL = NO-GO, INCONCLUSIVE (see the module docstring).
+        runs_needed: runs per policy that would decide an inconclusive rehearsal at the
+            observed rates, or None.
+    """
 
     card: Card
     criteria: tuple[CriterionResult, ...]
     profile: ReactionProfile
     text: str
-    go: bool
+    verdict: Verdict
     report: Path | None
+    runs_needed: int | None = None
+
+    @property
+    def go(self) -> bool:
+        """Whether the decision is GO."""
+        return self.verdict is Verdict.PASS
 
 
 def rehearse(ref: str, out_dir: Path, *, runs: int | None = None, seed: int | None = None,
@@ -223,9 +267,13 @@ def rehearse(ref: str, out_dir: Path, *, runs: int | None = None, seed: int | No
     path = resolve_field_card(ref)
     extra = list(overrides) + ([f"perception.mode={perception}"] if perception else [])
     card = load_card(path, extra)
+    require_field_card(card)
     n = card.runs if runs is None else runs
     if n < 1:
         raise VisafeSimError(f"--runs {n}: must be >= 1")
+    from encounters.outputs import check_output_dir
+
+    check_output_dir(out_dir)
     spec = BatchSpec(cards=(path,), runs=n, seed=seed, policies=("nominal", "visafe"),
                      perception=perception, overrides=tuple(overrides), keep_logs=2)
     run_batch(spec, out_dir, workers=workers, engine=engine, ray_address=ray_address,
@@ -236,16 +284,15 @@ def rehearse(ref: str, out_dir: Path, *, runs: int | None = None, seed: int | No
     profile = reaction_profile(card, n, seed)
     ok = [r for r in records if r.status == "ok"]
     nominal = [r.result for r in ok if r.key.policy == "nominal" and r.result]
-    go = check.passed and not any(w.startswith("WARNING") for w in profile.warnings)
+    warned = any(w.startswith("WARNING") for w in profile.warnings)
+    verdict = Verdict.FAIL if warned else check.verdict
     lines = [f"rehearsal of {card.id}: {card.title}",
              f"site {card.site.name} ({card.site.lat_deg:.6f}, {card.site.lon_deg:.6f}, "
              f"{card.site.alt_m:g} m); {n} runs per policy across the card's tolerances "
              f"({', '.join(k for k, _ in card.randomise) or 'none'})", "",
              f"go/no-go on the {card.expect.policy} runs:"]
     for c in check.criteria:
-        lines.append(f"  {'GO   ' if c.passed else 'NO-GO'}  {c.requirement:<44} {c.detail}")
-    if not any(c.name != "runs completed" for c in check.criteria):
-        lines.append("  (the card's [expect] block sets no criterion)")
+        lines.append(f"  {DECISIONS[c.verdict]:<12}  {c.requirement:<44} {c.detail}")
     if nominal:
         conflicts = sum(r.loss_of_separation for r in nominal)
         lines.append(f"  nominal plan: {conflicts}/{len(nominal)} runs lose separation"
@@ -260,7 +307,14 @@ def rehearse(ref: str, out_dir: Path, *, runs: int | None = None, seed: int | No
         lines.append(f"paper (flight, Table III): nominal {flight.sep_nominal_mean_m}±"
                      f"{flight.sep_nominal_std_m} m, ViSafe {flight.sep_visafe_mean_m}±"
                      f"{flight.sep_visafe_std_m} m, P(NMAC) ViSafe {flight.p_nmac_visafe}")
-    lines += ["", f"decision: {'GO' if go else 'NO-GO'}"]
+    decision = f"decision: {DECISIONS[verdict]}"
+    if warned:
+        decision += " (the reaction time available is shorter than the avoidance needs)"
+    elif verdict is Verdict.INCONCLUSIVE:
+        decision += (f" ({n} runs per policy cannot show every criterion either way"
+                     + (f"; about --runs {check.runs_needed} would decide it if the observed "
+                        "rates held)" if check.runs_needed is not None else ")"))
+    lines += ["", decision]
     text = "\n".join(lines)
     report = None
     if write:
@@ -269,7 +323,7 @@ def rehearse(ref: str, out_dir: Path, *, runs: int | None = None, seed: int | No
         (out_dir / "rehearsal.txt").write_text(text + "\n", encoding="utf-8")
         report = write_report(out_dir, title=f"Rehearsal of {card.id}",
                               preamble=(("Rehearsal: go/no-go and reaction time", text),))
-    return Rehearsal(card, check.criteria, profile, text, go, report)
+    return Rehearsal(card, check.criteria, profile, text, verdict, report, check.runs_needed)
 
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
@@ -277,7 +331,15 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p = subparsers.add_parser("rehearse", help="rehearse a flight-test field card (go/no-go)",
                               description="Fly a field card N times across its tolerances; "
                                           "print go/no-go, the reaction-time profile; write "
-                                          "the report. Shipped field cards: E1 ... E5.")
+                                          "the report. Shipped field cards: E1 ... E5. Exit "
+                                          "codes: 0 GO; 1 NO-GO (a criterion failed, or the "
+                                          "reaction time is too short); 3 INCONCLUSIVE (no "
+                                          "criterion failed, but the runs flown cannot show "
+                                          "one either way, e.g. too few runs for the 95 % "
+                                          "Clopper-Pearson bound of P(NMAC); the output says "
+                                          "how many would decide it); 2 bad input (not a field "
+                                          "card: it needs [expect] criteria and [randomise] "
+                                          "tolerances), found before anything flies.")
     p.add_argument("card", metavar="FIELD_CARD", help="a field card file or a shipped one (E1)")
     p.add_argument("--runs", type=int, help="runs per policy (default: the card's)")
     p.add_argument("--seed", type=int, help="seed (default: the card's)")
@@ -290,7 +352,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 
 def cmd_rehearse(args: argparse.Namespace) -> int:
-    """``visafe-sim rehearse``: 0 = GO, 1 = NO-GO."""
+    """``visafe-sim rehearse``: 0 = GO, 1 = NO-GO, 3 = INCONCLUSIVE."""
     out = args.out or Path("out") / f"rehearse-{Path(resolve_field_card(args.card)).stem}"
     r = rehearse(args.card, out, runs=args.runs, seed=args.seed,
                  overrides=tuple(args.overrides), perception=args.perception,
@@ -299,4 +361,4 @@ def cmd_rehearse(args: argparse.Namespace) -> int:
     print(r.text)
     if r.report:
         print(f"wrote {r.report}")
-    return 0 if r.go else EXIT_NO_GO
+    return r.verdict.exit_code

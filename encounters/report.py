@@ -8,6 +8,12 @@ the tables also embedded as CSV downloads; the same CSVs are written beside it
 beside ours, separation-minimum histograms per paper scenario, HROC by geometry and by
 weather, P(NMAC) by weather, example trajectories with d(t) and the CBF's h(t), every
 scenario row, and the runs that failed.
+
+The store is opened read-only (SQLite ``mode=ro``): a report never writes into the store it
+reads. A directory without a store, a file that is not a results store (an empty
+``results.sqlite``, say) or a store with no run is an error (exit 2, "no runs to report"): a
+report of nothing would look like a batch that found nothing. The output files are checked
+before the store is read.
 """
 
 from __future__ import annotations
@@ -25,8 +31,9 @@ from typing import Any
 
 import numpy as np
 
+from encounters.criteria import check_output_file
 from encounters.errors import VisafeSimError
-from encounters.store import ResultStore, RunRecord
+from encounters.store import STORE_FILE, ResultStore, RunRecord, StoreError
 from encounters.tables import (
     POLICY_ORDER,
     TableRow,
@@ -309,16 +316,26 @@ def _write_atomic(path: Path, text: str) -> None:
 
 def write_report(out_dir: Path, path: Path | None = None, title: str | None = None,
                  preamble: Sequence[tuple[str, str]] = ()) -> Path:
-    """Write ``report.html`` and the tables' CSVs for the batch in ``out_dir``; return the path."""
+    """Write ``report.html`` and the tables' CSVs for the batch in ``out_dir``; return the path.
+
+    Raises :class:`VisafeSimError` (exit 2) when there is no store, it holds no run, or an
+    output cannot be written (checked before the store is read).
+    """
     if not ResultStore.exists_in(out_dir):
-        raise VisafeSimError(f"{out_dir}: no batch here (no results.sqlite); run "
+        raise VisafeSimError(f"{out_dir}: no batch here (no {STORE_FILE}); run "
                              "visafe-sim batch ... --out DIR first")
-    with ResultStore.in_dir(out_dir) as store:
+    target = path or out_dir / REPORT_FILE
+    check_output_file(target, "--output" if path is not None else "report")
+    for name in ("tables_summary.csv", "tables_scenarios.csv"):
+        check_output_file(out_dir / name, "report")
+    with ResultStore.in_dir_read_only(out_dir) as store:
+        if store.row_count() == 0:
+            raise StoreError(f"{store.path}: no runs to report (the store holds no run); run "
+                             "visafe-sim batch ... --out DIR first")
         records = store.ok_records()
         errors = list(store.records("error"))
         manifest = store.manifest()
     tables = compute_tables(records)
-    target = path or out_dir / REPORT_FILE
     try:
         _write_atomic(out_dir / "tables_summary.csv", to_csv(tables.summary))
         _write_atomic(out_dir / "tables_scenarios.csv", to_csv(tables.scenarios))

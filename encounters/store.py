@@ -30,6 +30,7 @@ from __future__ import annotations
 import datetime as dt
 import json
 import sqlite3
+import urllib.parse
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -135,10 +136,19 @@ def _now() -> str:
 
 
 class ResultStore:
-    """The SQLite results store of one batch directory. Use as a context manager."""
+    """The SQLite results store of one batch directory. Use as a context manager.
 
-    def __init__(self, path: Path) -> None:
+    Opened for writing (the batch driver: the file, its directory and the schema are created
+    if absent) or read-only (:meth:`in_dir_read_only`: readers such as ``visafe-sim report``,
+    which must never change the store they read).
+    """
+
+    def __init__(self, path: Path, *, read_only: bool = False) -> None:
         self.path = path
+        self.read_only = read_only
+        if read_only:
+            self._db = self._open_read_only(path)
+            return
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
             self._db = sqlite3.connect(path, timeout=30.0, isolation_level=None)
@@ -154,10 +164,50 @@ class ResultStore:
         except (sqlite3.Error, OSError) as exc:
             raise StoreError(f"{path}: cannot open the results store: {exc}") from None
 
+    @staticmethod
+    def _open_read_only(path: Path) -> sqlite3.Connection:
+        """Open ``path`` with SQLite's ``mode=ro`` and check that it holds a results store.
+
+        The database file is never written (SQLite may create its ``-wal``/``-shm`` sidecar
+        files beside a WAL store, as any reader does). Raises :class:`StoreError` when the
+        file is absent, not a SQLite database, has no ``meta``/``runs`` tables (an empty
+        file, say) or another schema version.
+        """
+        if not path.is_file():
+            raise StoreError(f"{path}: no results store here (no such file)")
+        uri = f"file:{urllib.parse.quote(str(path.resolve()))}?mode=ro"
+        db: sqlite3.Connection | None = None
+        try:
+            db = sqlite3.connect(uri, uri=True, timeout=30.0, isolation_level=None)
+            tables = {str(row[0]) for row in db.execute(
+                "SELECT name FROM sqlite_master WHERE type = 'table'")}
+            if not {"meta", "runs"} <= tables:
+                raise StoreError(f"{path}: not a results store (no meta and runs tables): "
+                                 "no runs to report")
+            row = db.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone()
+            version = None if row is None else str(row[0])
+            if version != SCHEMA_VERSION:
+                raise StoreError(f"{path}: results store schema {version}; this version reads "
+                                 f"schema {SCHEMA_VERSION}")
+        except StoreError:
+            if db is not None:
+                db.close()
+            raise
+        except sqlite3.Error as exc:
+            if db is not None:
+                db.close()
+            raise StoreError(f"{path}: cannot read the results store: {exc}") from None
+        return db
+
     @classmethod
     def in_dir(cls, out_dir: Path) -> ResultStore:
         """Open the store of batch directory ``out_dir`` (created if absent)."""
         return cls(out_dir / STORE_FILE)
+
+    @classmethod
+    def in_dir_read_only(cls, out_dir: Path) -> ResultStore:
+        """Open the existing store of batch directory ``out_dir`` read-only (never written)."""
+        return cls(out_dir / STORE_FILE, read_only=True)
 
     @staticmethod
     def exists_in(out_dir: Path) -> bool:
@@ -251,6 +301,10 @@ class ResultStore:
         rows = self._db.execute(
             "SELECT scenario, weather, policy, run_index, seed FROM runs WHERE status = 'ok'")
         return {TaskKey(*row) for row in rows}
+
+    def row_count(self) -> int:
+        """Number of rows (runs of any status) in the store."""
+        return int(self._db.execute("SELECT COUNT(*) FROM runs").fetchone()[0])
 
     def counts(self) -> dict[str, int]:
         """Count the rows by status."""

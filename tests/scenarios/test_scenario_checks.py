@@ -1,7 +1,8 @@
 """The project's CI scenario checks: ``visafe-sim check`` on tests/scenarios/cards/*.toml.
 
-Real closed-loop runs (embedded ownship, truth perception), two per card; each card's
-[expect] block is the gate. About 10-20 s on the 2-core machine.
+Real closed-loop runs (embedded ownship, truth perception), two per card (six for the head-on
+card, whose P(NMAC) criterion needs them to be decided); each card's [expect] block is the
+gate, and every criterion must come out PASS: an inconclusive one fails the test.
 """
 
 from __future__ import annotations
@@ -24,7 +25,10 @@ def test_scenario_cards_pass_their_expect_blocks(tmp_path, capsys):
     rc = checks.cmd_check(args)
     out = capsys.readouterr().out
     assert rc == 0, out
+    assert "verdict: PASS" in out and "INCONCLUSIVE" not in out
     root = ET.parse(junit).getroot()
     assert root.get("failures") == "0"
+    p_nmac = root.findall(".//testcase[@name='p_nmac_max: P(NMAC) <= 0.5']")
+    assert len(p_nmac) == 1 and "upper bound <= 0.5" in p_nmac[0].find("system-out").text
     assert len(root.findall("testsuite")) == len(CARDS)
     assert int(root.get("tests")) >= 3 * len(CARDS)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import re
 import xml.etree.ElementTree as ET
 
 import pytest
@@ -11,8 +12,10 @@ import pytest
 from encounters import checks
 from encounters.cards import ExpectCard, load_card
 from encounters.checks import evaluate_expect, junit_xml, run_checks
+from encounters.criteria import Verdict
 from encounters.errors import VisafeSimError
 from encounters.results import Outcome
+from encounters.tables import clopper_pearson
 from tests.unit.encounters.run_double import RUN_FUNCTION, fake_run_encounter
 
 
@@ -31,18 +34,20 @@ def test_each_criterion_passes_and_fails_on_its_limit():
     nmac = sum(r.nmac for r in results)
     viol = sum(r.loss_of_separation for r in results)
     hroc = sum(r.hroc_mps for r in results) / len(results)
-    ok = _by_name(evaluate_expect(ExpectCard(min_separation_m=worst, p_nmac_max=nmac / 8,
+    ci = clopper_pearson(nmac, 8)
+    ok = _by_name(evaluate_expect(ExpectCard(min_separation_m=worst, p_nmac_max=ci.high,
                                              max_violations=viol, hroc_min_mps=hroc - 1e-9),
                                   results))
     assert all(c.passed for c in ok.values()), ok
     assert ok["min_separation_m"].value == pytest.approx(worst)
     bad = _by_name(evaluate_expect(ExpectCard(min_separation_m=worst + 0.01,
-                                              p_nmac_max=(nmac - 1) / 8,
                                               max_violations=viol - 1,
                                               hroc_min_mps=hroc + 0.01), results))
-    assert not any(c.passed for n, c in bad.items() if n != "runs completed")
+    assert all(c.verdict is Verdict.FAIL for n, c in bad.items() if n != "runs completed")
     assert bad["runs completed"].passed
-    assert "95 % CI" in bad["p_nmac_max"].detail
+    just_under = _by_name(evaluate_expect(ExpectCard(p_nmac_max=ci.high - 1e-6), results))
+    assert just_under["p_nmac_max"].verdict is Verdict.INCONCLUSIVE
+    assert "95 % CI" in just_under["p_nmac_max"].detail
 
 
 def test_unset_criteria_are_not_checked_and_errors_or_faults_fail_the_runs_case():
@@ -55,13 +60,14 @@ def test_unset_criteria_are_not_checked_and_errors_or_faults_fail_the_runs_case(
     (f,) = evaluate_expect(ExpectCard(), [fault, *results[1:]])
     assert not f.passed and "link lost" in f.detail
     (none,) = evaluate_expect(ExpectCard(), [])
-    assert not none.passed
+    assert none.verdict is Verdict.FAIL
 
 
-def test_hroc_passes_when_nothing_entered_the_window():
+def test_hroc_is_inconclusive_when_nothing_entered_the_window():
     results = [dataclasses.replace(r, hroc_mps=None) for r in _results(2)]
     crit = _by_name(evaluate_expect(ExpectCard(hroc_min_mps=-5.0), results))["hroc_min_mps"]
-    assert crit.passed and crit.value is None
+    assert crit.verdict is Verdict.INCONCLUSIVE and crit.value is None and not crit.passed
+    assert "encounter window" in crit.detail
 
 
 def test_run_checks_and_junit(tmp_path):
@@ -105,7 +111,8 @@ def test_cmd_check_exit_codes_and_junit_file(tmp_path, capsys):
     args = _parser().parse_args([*base, "--set", "expect.min_separation_m=500"])
     assert checks.cmd_check(args) == 1
     out = capsys.readouterr().out
-    assert "FAIL  separation min >= 500 m" in out and "1 FAILED" in out
+    assert re.search(r"FAIL +separation min >= 500 m", out) and "1 FAILED" in out
+    assert "verdict: FAIL" in out
     with pytest.raises(VisafeSimError, match="does not exist"):
         checks.cmd_check(_parser().parse_args([*base, "--junit", str(tmp_path / "no" / "x")]))
     with pytest.raises(VisafeSimError, match="expect.p_nmac_max"):

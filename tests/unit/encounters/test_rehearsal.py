@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import re
 
 import pytest
 
@@ -67,13 +68,14 @@ def test_warning_when_the_reaction_time_is_shorter_than_the_avoidance_needs():
 
 
 def test_rehearse_prints_go_no_go_and_writes_the_report(tmp_path):
-    r = rehearse("E1", tmp_path / "go", runs=6, workers=0, run_fn=RUN_FUNCTION, progress=False)
+    # 20 runs: enough for the double's P(NMAC) to be decided on its Clopper-Pearson bound
+    r = rehearse("E1", tmp_path / "go", runs=20, workers=0, run_fn=RUN_FUNCTION, progress=False)
     assert r.go and "decision: GO" in r.text and "14.3" in r.text
     assert r.report.exists() and "Rehearsal" in r.report.read_text()
     assert (tmp_path / "go" / "rehearsal.txt").read_text().startswith("rehearsal of E1-field")
     nogo = rehearse("E1", tmp_path / "nogo", runs=6, workers=0, run_fn=RUN_FUNCTION,
                     overrides=("expect.min_separation_m=90",), progress=False, write=False)
-    assert not nogo.go and "NO-GO  separation min >= 90 m" in nogo.text
+    assert not nogo.go and re.search(r"NO-GO +separation min >= 90 m", nogo.text)
 
 
 def test_cmd_rehearse_exit_code(tmp_path, capsys):
@@ -84,4 +86,4 @@ def test_cmd_rehearse_exit_code(tmp_path, capsys):
                               "--set", "expect.min_separation_m=90"])
     assert rehearsal.cmd_rehearse(args) == 1
     out = capsys.readouterr().out
-    assert "NO-GO  separation min >= 90 m" in out and "decision: NO-GO" in out
+    assert re.search(r"NO-GO +separation min >= 90 m", out) and "decision: NO-GO" in out
