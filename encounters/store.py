@@ -187,8 +187,8 @@ class ResultStore:
             row = db.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone()
             version = None if row is None else str(row[0])
             if version != SCHEMA_VERSION:
-                raise StoreError(f"{path}: results store schema {version}; this version reads "
-                                 f"schema {SCHEMA_VERSION}")
+                raise StoreError(f"{path}: results store schema {version or '(none recorded)'}; "
+                                 f"this version reads schema {SCHEMA_VERSION}")
         except StoreError:
             if db is not None:
                 db.close()
