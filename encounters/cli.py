@@ -8,6 +8,7 @@ parsed as TOML literals; a bare word is taken as a string). Every user error pri
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -110,12 +111,21 @@ def cmd_run(args: argparse.Namespace) -> int:
           f"{run.card.intruder.speed_mps:g} m/s {run.card.intruder.horizon} the horizon, "
           f"nominal miss {r.miss_distance_nominal_m:.1f} m at t={r.t_cpa_nominal_s:.1f} s")
     print(f"outcome    {r.outcome.value}")
-    print(f"separation {r.separation_min_m:.2f} m at t={r.t_cpa_s:.2f} s "
-          f"(d_thr {r.d_thr_m:g} m, vertical {r.vertical_separation_at_cpa_m:.1f} m)")
+    if r.message:  # a fault's (or an error's) own words: why the run ended where it did
+        print(f"fault      {r.message}")
+    if math.isfinite(r.separation_min_m):
+        print(f"separation {r.separation_min_m:.2f} m at t={r.t_cpa_s:.2f} s "
+              f"(d_thr {r.d_thr_m:g} m, vertical {r.vertical_separation_at_cpa_m:.1f} m)")
+    else:
+        print(f"separation n/a (no sample: the run ended before it started; d_thr {r.d_thr_m:g} m)")
     print(f"NMAC       {'yes' if r.nmac else 'no'}   HROC {hroc}   "
           f"CBF active {100 * r.cbf_active_fraction:.0f} % of control steps")
-    print(f"time       {r.duration_s:.1f} s simulated in {run.wall_time_s:.2f} s "
-          f"({r.duration_s / run.wall_time_s:.0f}x real time)")
+    planned_s = run.initial.duration_s
+    cut_short = r.duration_s < planned_s - 0.05  # the planned end is rounded to a physics tick
+    of_planned = f" (of {planned_s:.1f} s planned)" if cut_short else ""
+    rate = r.duration_s / run.wall_time_s if run.wall_time_s > 0 else 0.0
+    print(f"time       {r.duration_s:.1f} s simulated{of_planned} in {run.wall_time_s:.2f} s "
+          f"({rate:.0f}x real time)")
     for path in written.values():
         print(f"wrote      {path}")
     return 0

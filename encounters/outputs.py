@@ -61,6 +61,7 @@ def write_run_outputs(run: EncounterRun, out_dir: Path) -> dict[str, Path]:
             "qp_solves": int(solve.size),
             "qp_solve_median_us": float(np.median(solve) * 1e6) if solve.size else None,
             "qp_solve_max_us": float(np.max(solve) * 1e6) if solve.size else None,
+            "autopilot_link": run.link_stats,  # SITL: MAVLink packets received / lost / corrupted
         }
         (staging / TIMING_FILE).write_text(json.dumps(timing, indent=2) + "\n", encoding="utf-8")
         names = [RESULT_FILE, LOG_FILE, PLOT_FILE, TIMING_FILE]

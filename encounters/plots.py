@@ -14,8 +14,30 @@ from encounters.results import EncounterResult  # noqa: E402
 from encounters.trajectory_log import COLUMNS, TrajectoryLog  # noqa: E402
 
 
+def _plot_no_trajectory(result: EncounterResult, path: Path) -> None:
+    """Write a PNG that says the run has no logged row (it ended before its first control step)."""
+    fig, ax = plt.subplots(figsize=(9, 3), dpi=100)
+    ax.axis("off")
+    why = result.message or "no row was logged"
+    if len(why) > 110:
+        why = why[:107] + "..."
+    ax.text(0.5, 0.62, f"{result.card_id} run {result.run_index}: {result.policy}, "
+            f"{result.outcome.value}", ha="center", va="center", transform=ax.transAxes)
+    ax.text(0.5, 0.38, f"no trajectory ({result.duration_s:.1f} s simulated): {why}",
+            ha="center", va="center", fontsize=8, wrap=True, transform=ax.transAxes)
+    fig.savefig(path)
+    plt.close(fig)
+
+
 def plot_run(log: TrajectoryLog, result: EncounterResult, path: Path) -> None:
-    """Write a PNG: top-down trajectories (East right, North up) beside d(t) and the CBF's h(t)."""
+    """Write a PNG: top-down trajectories (East right, North up) beside d(t) and the CBF's h(t).
+
+    A log without rows (a run whose autopilot failed during the set-up) gives a PNG that says
+    so and why.
+    """
+    if len(log) == 0:
+        _plot_no_trajectory(result, path)
+        return
     data = log.as_array()
     col = {name: data[:, i] for i, name in enumerate(COLUMNS)}
     fig, (ax_map, ax_d, ax_h) = plt.subplots(1, 3, figsize=(15, 5), dpi=100,
@@ -69,7 +91,13 @@ def plot_run(log: TrajectoryLog, result: EncounterResult, path: Path) -> None:
 
 
 def plot_estimate(log: TrajectoryLog, result: EncounterResult, path: Path) -> None:
-    """Write a PNG of the fused estimate against the truth: d, theta and d_dot over time."""
+    """Write a PNG of the fused estimate against the truth: d (m), theta (deg), d_dot (m/s).
+
+    A log without rows gives a PNG that says so (as :func:`plot_run`).
+    """
+    if len(log) == 0:
+        _plot_no_trajectory(result, path)
+        return
     data = log.as_array()
     col = {name: data[:, i] for i, name in enumerate(COLUMNS)}
     t = col["t_s"]

@@ -52,6 +52,9 @@ class EncounterRun:
         wall_time_s: wall-clock time of the run, s (not part of the deterministic result).
         solve_times_s: (n,) the CBF-QP solve times of the run, s (empty for nominal).
         perception: the run's perception pipeline (the rendered one keeps its frames).
+        link_stats: the autopilot link's counters (MAVLink packets received, lost and
+            corrupted, ...) for an ownship that has a link (SITL), else None; wall-clock
+            dependent, so kept out of the deterministic result.
     """
 
     result: EncounterResult
@@ -61,6 +64,7 @@ class EncounterRun:
     wall_time_s: float
     solve_times_s: np.ndarray
     perception: object = None
+    link_stats: dict[str, int] | None = None
 
 
 def embedded_ownship(card: Card, seeds: RunSeeds) -> Ownship:
@@ -117,6 +121,15 @@ def _odometry(o: OwnshipOdometry) -> Odometry:
 
 def _own_state(o: OwnshipOdometry) -> AircraftState:
     return AircraftState(o.time_s, o.p_ned, o.v_ned, o.euler_rad, o.omega_body)
+
+
+def _link_stats(ownship: Ownship) -> dict[str, int] | None:
+    """The ownship's link counters (``link_stats()``, SITL ownships), None if it has none."""
+    stats = getattr(ownship, "link_stats", None)
+    if not callable(stats):
+        return None
+    value = stats()
+    return dict(value) if value is not None else None
 
 
 def _event_ticks(end_tick: int, periods: tuple[int, ...]) -> list[int]:
@@ -195,6 +208,7 @@ def run_encounter(
 
     ownship = (ownship_factory or embedded_ownship)(flown, seeds)
     autopilot = ownship.autopilot_version
+    simulated_tick = 0  # the last tick the ownship and the metrics reached
     try:
         ownship.reset(ic.p_own_ned, ic.v_own_ned, ic.chi_own_rad, 0)
         own = ownship.odometry()
@@ -267,12 +281,14 @@ def run_encounter(
                 int_state = None
                 metrics.update((tick + physics_p) / TICK_HZ, own.p_ned.tolist(),
                                own.v_ned.tolist(), int_floats[0:3], int_floats[3:6])
+                simulated_tick = tick + physics_p
     except OwnshipFault as fault:
         outcome_override = Outcome.AUTOPILOT_FAULT
         message = f"{fault.kind.value}: {fault}"
     finally:
         autopilot = ownship.autopilot_version  # a SITL knows its version once connected
         ownship.close()
+        link_stats = _link_stats(ownship)
         close = getattr(perception, "close", None)
         if close is not None:
             close()
@@ -314,7 +330,7 @@ def run_encounter(
         encounter_window_m=window_m,
         miss_distance_nominal_m=ic.miss_distance_m,
         t_cpa_nominal_s=ic.t_cpa_s,
-        duration_s=end_tick / TICK_HZ,
+        duration_s=simulated_tick / TICK_HZ,
         cbf_active_fraction=active_steps / control_steps if control_steps else 0.0,
         qp_infeasible_steps=infeasible_steps,
         h_max=h_max if math.isfinite(h_max) else None,
@@ -322,4 +338,4 @@ def run_encounter(
         message=message,
     )
     return EncounterRun(result, log, flown, ic, time.perf_counter() - wall_start,
-                        np.asarray(solve_times), perception)
+                        np.asarray(solve_times), perception, link_stats)

@@ -108,6 +108,52 @@ class AutopilotSample:
     omega_body: np.ndarray
 
 
+class LinkCounters:
+    """Packets lost or corrupted on a MAVLink link, from what arrives (thread-safe).
+
+    Lost: every sender (system id, component id) numbers its packets with an 8-bit ``seq``;
+    a jump from ``a`` to ``b`` means ``(b - a - 1) mod 256`` packets of that sender never
+    arrived (undercounted only if 256 or more in a row vanish). The same ``seq`` twice is a
+    duplicate, not a loss. Corrupted: what pymavlink's parser could not decode (``BAD_DATA``:
+    a bad CRC, a length that does not fit, bytes that start no packet; one per such run).
+    """
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._last_seq: dict[tuple[int, int], int] = {}
+        self.received = 0
+        self.lost = 0
+        self.corrupted = 0
+        self.duplicated = 0
+
+    def count(self, msg: mavlink.MAVLink_message) -> None:
+        """Count one message as the parser delivered it."""
+        with self._lock:
+            if msg.get_type() == "BAD_DATA":
+                self.corrupted += 1
+                return
+            source = (msg.get_srcSystem(), msg.get_srcComponent())
+            seq = int(msg.get_seq())
+            last = self._last_seq.get(source)
+            self._last_seq[source] = seq
+            self.received += 1
+            if last is None:
+                return
+            if seq == last:
+                self.duplicated += 1
+            else:
+                self.lost += (seq - last - 1) % 256
+
+    def as_dict(self) -> dict[str, int]:
+        """The counts (packets), keys prefixed ``mavlink_``; ``mavlink_sources``: senders seen."""
+        with self._lock:
+            return {"mavlink_packets_received": self.received,
+                    "mavlink_packets_lost": self.lost,
+                    "mavlink_packets_corrupted": self.corrupted,
+                    "mavlink_packets_duplicated": self.duplicated,
+                    "mavlink_sources": len(self._last_seq)}
+
+
 def version_string(flight_sw_version: int, flight_custom_version: bytes | list[int],
                    vehicle: str = "ArduCopter") -> str:
     """Firmware string from AUTOPILOT_VERSION, e.g. 'ArduCopter V4.7.0-dev (90700977)'."""
@@ -174,6 +220,8 @@ class DroneKitAdapter:
         self.frame_class: float | None = None
         self.params_count = 0
         self.params_expected = 0
+        self.link = LinkCounters()
+        """Packets received, lost and corrupted on the link (see :class:`LinkCounters`)."""
 
     # ------------------------------------------------------------------ listeners
 
@@ -193,7 +241,8 @@ class DroneKitAdapter:
         vehicle.add_message_listener("AUTOPILOT_VERSION", self._on_version)
         vehicle.add_message_listener("PARAM_VALUE", self._on_param)
 
-    def _on_any(self, _vehicle: object, _name: str, msg: object) -> None:
+    def _on_any(self, _vehicle: object, _name: str, msg: mavlink.MAVLink_message) -> None:
+        self.link.count(msg)
         with self._cond:
             self._last_msg_wall = time.monotonic()
             self._cond.notify_all()
@@ -424,6 +473,9 @@ class DroneKitAdapter:
             raise OwnshipFault(OwnshipFaultKind.LINK_LOST,
                                f"cannot open {self.connection}: {err}") from err
         vehicle._heartbeat_error = 0  # the adapter detects link loss itself (no thread death)
+        # undecodable bytes as BAD_DATA messages (counted: LinkCounters), not exceptions that
+        # DroneKit swallows
+        vehicle._handler.master.mav.robust_parsing = True
         self.vehicle = vehicle
         port = getattr(vehicle._handler.master, "port", None)
         if isinstance(port, socket.socket):  # bursts (parameters at speed-up 10) must not drop
@@ -720,6 +772,14 @@ class DroneKitAdapter:
         """Firmware name and version ('ArduCopter V4.7.0-dev (90700977)' or 'unknown')."""
         with self._cond:
             return self._banner or self._version_msg or "ArduCopter (version unknown)"
+
+    def link_stats(self) -> dict[str, int]:
+        """The link's packet counts (:class:`LinkCounters`) and the parameters received / expected."""
+        stats = self.link.as_dict()
+        with self._cond:
+            stats["params_received"] = len(self._param_indices)
+            stats["params_expected"] = self._param_count
+        return stats
 
     def statustexts(self) -> list[str]:
         """Return the last STATUSTEXT lines received."""

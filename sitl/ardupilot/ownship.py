@@ -42,6 +42,7 @@ from sitl.ardupilot.process import (
     SitlConfig,
     SitlHome,
     SitlProcess,
+    SitlProcessError,
     find_default_params,
     resolve_binary,
 )
@@ -103,6 +104,7 @@ class SitlOwnshipBase:
     adapter: DroneKitAdapter | None
     _closed: bool
     _version: str | None
+    _final_link_stats: dict[str, int] | None = None
 
     def _firmware(self) -> str:
         """The link's firmware string, else the last one it gave, else SITL's banner."""
@@ -124,9 +126,24 @@ class SitlOwnshipBase:
         self._before_link_closes(adapter)
         if adapter is not None:
             adapter.close()
+            self._final_link_stats = adapter.link_stats()
         if self.process is not None:
             self.process.stop()
         self._after_sitl_stops()
+
+    def link_stats(self) -> dict[str, int] | None:
+        """The MAVLink link's counters, also after close; None before the link opened.
+
+        Packets received / lost / corrupted and parameters received / expected (see
+        :meth:`DroneKitAdapter.link_stats`), plus the pty relay's bytes in netns isolation.
+        """
+        stats = self.adapter.link_stats() if self.adapter is not None else self._final_link_stats
+        if stats is None:
+            return None
+        stats = dict(stats)
+        if self.process is not None:
+            stats.update(self.process.relay_stats())
+        return stats
 
     def _before_link_closes(self, adapter: DroneKitAdapter | None) -> None:
         """Hook: the last step while the link (None if it never opened) is still up."""
@@ -217,6 +234,9 @@ class ArduPilotOwnship(SitlOwnshipBase):
             else:
                 self._t0_ap = self._run_up(p, v)
             self._tick0 = tick
+        except SitlProcessError as err:  # SITL died or never got ready: a fault like any other
+            self.close()
+            raise OwnshipFault(OwnshipFaultKind.PROCESS_EXITED, str(err)) from err
         except BaseException:  # a fault, Ctrl-C or a bug: never leave SITL running
             self.close()
             raise

@@ -42,9 +42,9 @@ import signal
 import socket
 import subprocess
 import tempfile
+import termios
 import threading
 import time
-import tty
 import weakref
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -371,53 +371,193 @@ def _stop_all_at_exit() -> None:
 atexit.register(_stop_all_at_exit)
 
 
+def make_raw(fd: int) -> None:
+    """Put a tty in raw mode as cfmakeraw(3) does, so that every byte passes unchanged.
+
+    Cleared: input translation and flow control (IGNBRK BRKINT PARMRK ISTRIP INLCR IGNCR ICRNL
+    IXON IXOFF IXANY INPCK IMAXBEL: CR/LF rewriting, 0x11/0x13 eaten as XON/XOFF), output
+    processing (OPOST: LF -> CR LF), echo, canonical lines and signal characters (ECHO ECHONL
+    ICANON ISIG IEXTEN: 0x03 as SIGINT, 0x7f as erase); 8 data bits, no parity; reads return as
+    soon as one byte is there (VMIN 1, VTIME 0). Python's ``tty.setraw`` leaves INLCR, IGNCR,
+    PARMRK, IXOFF and IXANY as they were.
+    """
+    attrs = termios.tcgetattr(fd)
+    iflag, oflag, cflag, lflag = attrs[0], attrs[1], attrs[2], attrs[3]
+    iflag &= ~(termios.IGNBRK | termios.BRKINT | termios.PARMRK | termios.ISTRIP
+               | termios.INLCR | termios.IGNCR | termios.ICRNL | termios.IXON | termios.IXOFF
+               | termios.IXANY | termios.INPCK | getattr(termios, "IMAXBEL", 0))
+    oflag &= ~termios.OPOST
+    lflag &= ~(termios.ECHO | termios.ECHONL | termios.ICANON | termios.ISIG | termios.IEXTEN)
+    cflag &= ~(termios.CSIZE | termios.PARENB)
+    cflag |= termios.CS8 | termios.CREAD
+    cc = list(attrs[6])
+    cc[termios.VMIN] = 1
+    cc[termios.VTIME] = 0
+    termios.tcsetattr(fd, termios.TCSANOW, [iflag, oflag, cflag, lflag, attrs[4], attrs[5], cc])
+
+
+def is_raw(fd: int) -> bool:
+    """Whether a tty passes bytes unchanged (see :func:`make_raw`)."""
+    iflag, oflag, _cflag, lflag = termios.tcgetattr(fd)[:4]
+    return not (iflag & (termios.INLCR | termios.IGNCR | termios.ICRNL | termios.IXON
+                         | termios.IXOFF | termios.ISTRIP | termios.PARMRK)
+                or oflag & termios.OPOST
+                or lflag & (termios.ECHO | termios.ICANON | termios.ISIG | termios.IEXTEN))
+
+
 class _PtyRelay:
-    """Copies bytes between a pty master and a loopback UDP peer (netns MAVLink bridge)."""
+    """Copies bytes between a pty master and a loopback UDP peer (netns MAVLink bridge).
+
+    Nothing is lost or changed on the way, however the two ends are scheduled:
+
+    * autopilot -> adapter: everything readable on the master is read (up to
+      ``MAX_DATAGRAM`` bytes) and sent as one datagram, so a burst (the parameter list) goes
+      in a few large datagrams, not thousands of small ones whose kernel overhead fills the
+      receiver's buffer. MAVLink packets may straddle datagrams: the adapter's parser reads
+      the link as a byte stream. A full socket buffer is waited on, never dropped; bytes
+      sent before the adapter's socket exists (connection refused) are counted in
+      ``bytes_unheard`` (the boot chatter before anyone listens);
+    * adapter -> autopilot: datagrams are queued and written to the master as the pty takes
+      them (partial writes and EAGAIN resumed, never dropped); only a backlog beyond
+      ``MAX_BACKLOG`` bytes, an autopilot not reading at all, drops (counted).
+
+    The caller makes the slave raw (:func:`make_raw`): a cooked line discipline would turn CR
+    into LF, eat XON/XOFF and signal characters and echo the adapter's bytes back.
+
+    Attributes:
+        bytes_out: bytes autopilot -> adapter sent.
+        bytes_in: bytes adapter -> autopilot written to the pty.
+        datagrams_out: datagrams sent to the adapter.
+        bytes_unheard: autopilot bytes sent while the adapter's port was closed.
+        bytes_dropped: bytes lost otherwise (either direction; see above), 0 on a healthy link.
+    """
+
+    MAX_DATAGRAM = 32768
+    """Largest datagram sent to the adapter, bytes (loopback carries up to 65507)."""
+    MAX_BACKLOG = 1 << 20
+    """Bytes adapter -> autopilot held while the pty is full before dropping, bytes."""
 
     def __init__(self, master_fd: int, port: int) -> None:
         self._master = master_fd
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        with contextlib.suppress(OSError):
+            self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
+        with contextlib.suppress(OSError):
+            self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 1 << 22)
         self._sock.bind(("127.0.0.1", 0))
         self._sock.connect(("127.0.0.1", port))
         self._sock.setblocking(False)
         os.set_blocking(master_fd, False)
+        with contextlib.suppress(termios.error):
+            make_raw(master_fd)  # a pty master is raw already; the slave is the caller's
         self._stop = threading.Event()
+        self._to_pty = bytearray()
+        self._to_sock = bytearray()
         self.bytes_out = 0  # autopilot -> adapter
         self.bytes_in = 0  # adapter -> autopilot
+        self.datagrams_out = 0
+        self.bytes_unheard = 0
+        self.bytes_dropped = 0
         self._thread = threading.Thread(target=self._run, name="sitl-pty-relay", daemon=True)
         self._thread.start()
 
-    def _run(self) -> None:
-        while not self._stop.is_set():
+    def _read_master(self) -> bool:
+        """Read what the master has (up to MAX_DATAGRAM buffered); False once it is gone."""
+        while len(self._to_sock) < self.MAX_DATAGRAM:
             try:
-                ready, _, _ = select.select([self._master, self._sock], [], [], 0.1)
+                data = os.read(self._master, self.MAX_DATAGRAM - len(self._to_sock))
+            except BlockingIOError:
+                return True
+            except OSError:  # EIO: the autopilot closed its end (exited)
+                return False
+            if not data:
+                return False
+            self._to_sock += data
+        return True
+
+    def _send_sock(self) -> None:
+        """Send the buffered autopilot bytes as datagrams (stops when the socket is full)."""
+        while self._to_sock:
+            chunk = bytes(self._to_sock[:self.MAX_DATAGRAM])
+            try:
+                self._sock.send(chunk)
+            except BlockingIOError:
+                return  # socket buffer full: wait until writable, keep the bytes
+            except ConnectionRefusedError:
+                # the adapter is not listening (yet): nobody hears what the autopilot says
+                self.bytes_unheard += len(chunk)
+            except OSError:
+                self.bytes_dropped += len(chunk)
+            else:
+                self.bytes_out += len(chunk)
+                self.datagrams_out += 1
+            del self._to_sock[:len(chunk)]
+
+    def _read_sock(self) -> None:
+        while True:
+            try:
+                data = self._sock.recv(65536)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:  # e.g. a refusal reported for an earlier send: nothing to read
+                return
+            if len(self._to_pty) + len(data) > self.MAX_BACKLOG:
+                self.bytes_dropped += len(data)  # the autopilot reads nothing at all
+                continue
+            self._to_pty += data
+
+    def _write_master(self) -> bool:
+        """Write queued adapter bytes to the pty (as much as it takes); False once it is gone."""
+        while self._to_pty:
+            try:
+                n = os.write(self._master, self._to_pty)
+            except BlockingIOError:
+                return True
+            except OSError:
+                return False
+            if n <= 0:
+                return True
+            self.bytes_in += n
+            del self._to_pty[:n]
+        return True
+
+    def _run(self) -> None:
+        alive = True
+        while alive and not self._stop.is_set():
+            wanted_w = []
+            if self._to_pty:
+                wanted_w.append(self._master)
+            if self._to_sock:
+                wanted_w.append(self._sock)
+            wanted_r = [self._sock]
+            if len(self._to_sock) < self.MAX_DATAGRAM:
+                wanted_r.append(self._master)
+            try:
+                readable, writable, _ = select.select(wanted_r, wanted_w, [], 0.1)
             except (OSError, ValueError):
                 return
-            if self._master in ready:
-                try:
-                    data = os.read(self._master, 65536)
-                except BlockingIOError:
-                    data = b""
-                except OSError:
-                    return
-                if data:
-                    self.bytes_out += len(data)
-                    with contextlib.suppress(OSError):  # adapter not listening yet: drop
-                        self._sock.send(data)
-            if self._sock in ready:
-                try:
-                    data = self._sock.recv(65536)
-                except OSError:
-                    data = b""
-                if data:
-                    self.bytes_in += len(data)
-                    with contextlib.suppress(BlockingIOError, OSError):  # a full UART drops
-                        os.write(self._master, data)
+            if self._master in readable:
+                alive = self._read_master()
+            if self._to_sock:
+                self._send_sock()
+            if self._sock in readable:
+                self._read_sock()
+            if self._to_pty:
+                alive = self._write_master() and alive
+        if self._to_sock:  # the autopilot's last words
+            self._send_sock()
 
     @property
     def local_port(self) -> int:
         """The relay's own loopback port (what the adapter sees as the autopilot's address)."""
         return int(self._sock.getsockname()[1])
+
+    def stats(self) -> dict[str, int]:
+        """The counters (bytes; see the class docstring), keys prefixed ``relay_``."""
+        return {"relay_bytes_out": self.bytes_out, "relay_bytes_in": self.bytes_in,
+                "relay_datagrams_out": self.datagrams_out,
+                "relay_bytes_unheard": self.bytes_unheard,
+                "relay_bytes_dropped": self.bytes_dropped}
 
     def close(self) -> None:
         self._stop.set()
@@ -515,7 +655,7 @@ class SitlProcess:
         prefix: list[str] = []
         if self.isolation == "netns":
             master, slave = os.openpty()
-            tty.setraw(slave)
+            make_raw(slave)
             self._pty_fds = (master, slave)
             serial0 = f"uart:{os.ttyname(slave)}:921600"
             prefix = _unshare_prefix() or []
@@ -662,6 +802,10 @@ class SitlProcess:
             if match:
                 return match.group(1)
         return None
+
+    def relay_stats(self) -> dict[str, int]:
+        """The pty relay's counters (netns isolation; see :class:`_PtyRelay`), else {}."""
+        return self._relay.stats() if self._relay is not None else {}
 
     def exposed_sockets(self) -> list[SocketInfo]:
         """Sockets of the running binary that something beyond this machine could reach."""

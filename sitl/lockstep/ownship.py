@@ -60,7 +60,13 @@ from aircraft.geodesy import Site
 from aircraft.wind import CALM, Wind
 from sitl.ardupilot.adapter import AdapterTimeouts, DroneKitAdapter
 from sitl.ardupilot.ownship import SitlOwnshipBase
-from sitl.ardupilot.process import SitlConfig, SitlHome, find_default_params, resolve_binary
+from sitl.ardupilot.process import (
+    SitlConfig,
+    SitlHome,
+    SitlProcessError,
+    find_default_params,
+    resolve_binary,
+)
 from sitl.lockstep.physics import (
     PHYSICS_RATE_HZ,
     LockstepError,
@@ -378,6 +384,9 @@ class ArduPilotLockstepOwnship(SitlOwnshipBase):
         except LockstepError as err:
             self.close()
             raise self._fault(err) from err
+        except SitlProcessError as err:  # SITL died or never got ready: a fault like any other
+            self.close()
+            raise OwnshipFault(OwnshipFaultKind.PROCESS_EXITED, str(err)) from err
         except BaseException:  # a fault, Ctrl-C or a bug: never leave SITL running
             self.close()
             raise

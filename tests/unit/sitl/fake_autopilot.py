@@ -13,13 +13,17 @@ climbs at 2.5 m/s.
 
 Fault switches: ``refuse_mode``, ``refuse_arm``, ``armable_after_s`` (None: never),
 ``silent`` (stop sending anything: link loss), ``freeze_position`` (LOCAL_POSITION_NED stops
-while the rest goes on).
+while the rest goes on), ``drop_next`` / ``corrupt_next`` (the next N packets are numbered
+but not sent / sent with a payload byte flipped: a lossy link), ``die_on_velocity`` /
+``die_on_interval`` (the process SIGKILLs itself at the first velocity setpoint / the first
+SET_MESSAGE_INTERVAL: SITL killed after boot, before the encounter's first control step).
 """
 
 from __future__ import annotations
 
 import math
 import os
+import signal
 import threading
 import time
 import tty
@@ -45,10 +49,15 @@ class MavTty(mavutil.mavfile):
             return b""
 
     def write(self, buf: bytes) -> None:
-        try:
-            os.write(self.fd, buf)
-        except (BlockingIOError, OSError):
-            pass
+        view = memoryview(buf)
+        deadline = time.monotonic() + 1.0  # a serial port that takes nothing for 1 s: give up
+        while view and time.monotonic() < deadline:
+            try:
+                view = view[os.write(self.fd, view):]
+            except BlockingIOError:
+                time.sleep(0.0005)
+            except OSError:
+                return
 
     def close(self) -> None:
         os.close(self.fd)
@@ -87,6 +96,10 @@ class FakeArduCopter:
         self.refuse_arm = refuse_arm
         self.silent = False
         self.freeze_position = False
+        self.drop_next = 0
+        self.corrupt_next = 0
+        self.die_on_velocity = False
+        self.die_on_interval = False
         self.origin = origin
         self.params = {f"FAKE_P{i:03d}": float(i) for i in range(n_params - 3)}
         self.params.update({"FRAME_CLASS": 2.0, "FRAME_TYPE": 1.0, "GUID_TIMEOUT": 3.0})
@@ -162,8 +175,20 @@ class FakeArduCopter:
             time.sleep(0.002)
 
     def _send(self, msg: mav.MAVLink_message) -> None:
-        if not self.silent:
-            self._conn.mav.send(msg)
+        if self.silent:
+            return
+        m = self._conn.mav
+        if self.drop_next > 0 or self.corrupt_next > 0:
+            buf = bytearray(msg.pack(m))  # numbered with the next seq, as a sent one would be
+            m.seq = (m.seq + 1) % 256
+            if self.drop_next > 0:
+                self.drop_next -= 1
+                return
+            self.corrupt_next -= 1
+            buf[10] ^= 0x5A  # a payload byte (MAVLink 2 header: 10 bytes): the CRC fails
+            self._conn.write(bytes(buf))
+            return
+        m.send(msg)
 
     def _armable(self) -> bool:
         return self.armable_after_s is not None and self.t_ap() >= self.armable_after_s
@@ -281,6 +306,8 @@ class FakeArduCopter:
                 if self.mode != GUIDED or not self.armed:
                     return
                 if msg.type_mask == 1479:
+                    if self.die_on_velocity:
+                        os.kill(os.getpid(), signal.SIGKILL)
                     self.p_target = None
                     self.yaw_target = None
                     self.v_target = np.array([msg.vx, msg.vy, msg.vz])
@@ -295,6 +322,8 @@ class FakeArduCopter:
         self.rx.commands.append(cmd)
         m = self._conn.mav
         if cmd == mav.MAV_CMD_SET_MESSAGE_INTERVAL:
+            if self.die_on_interval:
+                os.kill(os.getpid(), signal.SIGKILL)
             msg_id, interval_us = int(msg.param1), msg.param2
             self.rx.intervals[msg_id] = interval_us
             name = {mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED: "LOCAL_POSITION_NED",

@@ -12,6 +12,9 @@ depending on ``FAKE_SITL_MODE``:
 * ``crash``: exits with status 3 after printing the ready line's opposite (nothing).
 
 ``FAKE_SITL_IGNORE_TERM=1`` makes the tree's top process ignore SIGTERM.
+``FAKE_SITL_DIE=velocity`` (``interval``) makes the autopilot SIGKILL itself at its first
+velocity setpoint (SET_MESSAGE_INTERVAL). ``FAKE_SITL_SPEEDUP`` overrides ``--speedup`` (the
+lockstep ownship asks for 1000).
 ``FAKE_SITL_ARGS`` (a file path) receives the argument list, one per line.
 """
 
@@ -95,8 +98,11 @@ def main() -> int:
     from fake_autopilot import FakeArduCopter  # noqa: PLC0415
 
     lat, lon, alt, _yaw = (float(x) for x in args.home.split(","))
-    fake = FakeArduCopter(device, speedup=args.speedup, origin=(lat, lon, alt),
+    speedup = float(os.environ.get("FAKE_SITL_SPEEDUP", args.speedup))
+    fake = FakeArduCopter(device, speedup=speedup, origin=(lat, lon, alt),
                           armable_after_s=float(os.environ.get("FAKE_SITL_ARMABLE_S", "5")))
+    fake.die_on_velocity = os.environ.get("FAKE_SITL_DIE") == "velocity"
+    fake.die_on_interval = os.environ.get("FAKE_SITL_DIE") == "interval"
     fake.start()
     try:
         while True:
