@@ -52,6 +52,9 @@ class EncounterResult:
         h_max: largest CBF h over the run (None without the filter).
         setpoint_clips: setpoints the ownship clipped to its envelope.
         message: fault or error text ("" if none).
+        fail_safe_steps: control steps on which the safety filter returned its fail-safe
+            command (a non-finite estimate or odometry, or an intruder below the filter's
+            least range: status "fail_safe:..."; visafe); 0 in results written before it.
     """
 
     card_id: str
@@ -81,6 +84,7 @@ class EncounterResult:
     h_max: float | None
     setpoint_clips: int
     message: str = ""
+    fail_safe_steps: int = 0
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-JSON form (the outcome by name; NaN as None)."""

@@ -201,6 +201,7 @@ def run_encounter(
     estimates: list[IntruderEstimate] = []
     solve_times: list[float] = []
     active_steps = control_steps = infeasible_steps = clips = 0
+    fail_safe_steps = 0  # control steps on the safety filter's fail-safe command
     h_max = -math.inf
     outcome_override: Outcome | None = None
     message = ""
@@ -235,7 +236,7 @@ def run_encounter(
                 odo = odo or _odometry(own)
                 u_nom = nominal.command(odo)
                 h = bound = slack = nan
-                active = False
+                active = fail_safe = False
                 if safety_filter is not None:
                     certified = safety_filter.certify(estimates, odo, u_nom)
                     u_safe = np.asarray(certified.u_safe, dtype=float)
@@ -248,6 +249,8 @@ def run_encounter(
                     active = bool(certified.active)
                     active_steps += active
                     infeasible_steps += not certified.feasible
+                    fail_safe = certified.status.startswith("fail_safe:")
+                    fail_safe_steps += fail_safe
                 else:
                     u_safe = u_nom
                 control_steps += 1
@@ -269,7 +272,7 @@ def run_encounter(
                     est.d_m if est else nan, est.theta_rad if est else nan,
                     est.d_dot_mps if est else nan, est.theta_dot_rad_s if est else nan,
                     float(u_nom[0]), float(u_nom[1]), float(u_safe[0]), float(u_safe[1]),
-                    h, bound, float(active), slack,
+                    h, bound, float(active), slack, float(fail_safe),
                     *command.v_ned, command.yaw_rate_rad_s,
                 ))
             if tick % physics_p == 0:
@@ -336,6 +339,7 @@ def run_encounter(
         h_max=h_max if math.isfinite(h_max) else None,
         setpoint_clips=clips,
         message=message,
+        fail_safe_steps=fail_safe_steps,
     )
     return EncounterRun(result, log, flown, ic, time.perf_counter() - wall_start,
                         np.asarray(solve_times), perception, link_stats)

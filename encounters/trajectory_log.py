@@ -23,6 +23,9 @@ cbf_h                     CBF value h (NaN without an active filter or estimate)
 cbf_bound                 the CBF row's lower bound on k a.u (NaN likewise)
 cbf_active                bool: the CBF row was active at the solution
 cbf_slack                 slack used by the QP (0 when feasible)
+cbf_fail_safe             bool: the safety filter returned its fail-safe command (status
+                          "fail_safe:...": a non-finite estimate or odometry, or an intruder
+                          below its least range; the u_safe columns hold that command)
 cmd_vn, cmd_ve, cmd_vd    velocity setpoint sent to the autopilot, m/s
 cmd_yaw_rate              yaw-rate setpoint, rad/s
 ========================  ==========================================================
@@ -43,10 +46,10 @@ COLUMNS: tuple[str, ...] = (
     "d_true_m", "d_dot_true_mps",
     "est_valid", "est_d_m", "est_theta_rad", "est_d_dot_mps", "est_theta_dot_rad_s",
     "u_nom_v_dot", "u_nom_chi_dot", "u_safe_v_dot", "u_safe_chi_dot",
-    "cbf_h", "cbf_bound", "cbf_active", "cbf_slack",
+    "cbf_h", "cbf_bound", "cbf_active", "cbf_slack", "cbf_fail_safe",
     "cmd_vn", "cmd_ve", "cmd_vd", "cmd_yaw_rate",
 )
-BOOL_COLUMNS = frozenset({"est_valid", "cbf_active"})
+BOOL_COLUMNS = frozenset({"est_valid", "cbf_active", "cbf_fail_safe"})
 
 
 class TrajectoryLog:
@@ -73,12 +76,17 @@ class TrajectoryLog:
         return self.as_array()[:, COLUMNS.index(name)]
 
     def write_parquet(self, path: Path) -> None:
-        """Write the log as Parquet (no timestamps or host data: same run, same bytes)."""
+        """Write the log as Parquet (no timestamps or host data: same run, same bytes).
+
+        Bool columns are written as bools: non-zero is True, zero and NaN (never set) False.
+        """
         data = self.as_array()
         arrays = []
         for i, name in enumerate(COLUMNS):
             col = data[:, i]
-            arrays.append(pa.array(col.astype(bool) if name in BOOL_COLUMNS else col))
+            if name in BOOL_COLUMNS:
+                col = np.nan_to_num(col, nan=0.0).astype(bool)  # a value never set is False
+            arrays.append(pa.array(col))
         table = pa.Table.from_arrays(arrays, names=list(COLUMNS))
         pq.write_table(table, path, compression="zstd")
 

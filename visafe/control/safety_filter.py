@@ -1,30 +1,90 @@
-"""The CBF-QP safety filter on OSQP (DESIGN.md section 5, issue 4).
+"""The CBF-QP safety filter on OSQP (DESIGN.md section 5).
 
     min_u ||u - u_nom||^2   s.t.  row_i . u >= bound_i (one CBF row per intruder),
                                   u_min(v) <= u <= u_max(v) (the actuation box)
 
 How it is solved, every control tick:
 
-1. No confirmed estimate: u_safe = u_nom, no solve (status "no_intruder").
+0. Screening (before anything else). Every number of the odometry and of every estimate
+   passed in (confirmed or not) must be finite, and so must each confirmed intruder's CBF
+   row; a confirmed intruder's range, as given and as propagated to the odometry's time,
+   must be at least ``MIN_RANGE_M``. Otherwise the filter fails safe (below).
+1. No confirmed estimate: u_safe = clip(u_nom, box), no solve (status "no_intruder").
 2. u_c = clip(u_nom, box). If u_c satisfies every CBF row it is the QP's exact solution
    (the projection onto the box is the unconstrained-by-rows minimiser): u_safe = u_c, no
    solve (status "inactive", active False). With the nominal controller's own clipping
    u_c = u_nom, so u_safe = u_nom whenever the filter is inactive.
-3. Feasibility of {box} intersected with the rows is decided exactly (one row: the row's
-   maximum over the box, closed form; several rows: the 2-D polygon's candidate vertices).
-   Feasible: the hard QP (2 variables, no slack) is solved (status "solved"), slack = 0.
-   Infeasible: the relaxed QP with one slack per row, min ||u - u_nom||^2 + w sum s_i,
-   row_i . u + s_i >= bound_i, s_i >= 0, is solved (status "relaxed", feasible False) and
-   the slack reported is the remaining violation bound_i - row_i . u_safe (> 0). The slack's
-   weight is linear (an exact penalty): with w above the rows' multipliers the relaxed
-   solution is the least-violating input in the box, and of those the nearest to u_nom; a
-   quadratic weight as heavy as that made OSQP's ADMM stall (20000 iterations at w = 1e4).
-   So the slack is non-zero exactly when the condition cannot hold inside the box.
+3. Zero rows. A row whose two coefficients are both below ``_ZERO_ROW`` in magnitude is set
+   to exactly zero (r . u then moves by less than about 3e-9 anywhere in the box, the order
+   of the feasibility tolerance): it is the ownship at rest (v_own = 0) with the line of
+   sight perpendicular to its heading, where no input changes d_ddot. 0 . u >= bound is
+   decided by the bound alone, without OSQP: bound <= 0 holds for every u (the row
+   constrains nothing and is left out of the QP); bound > 0 holds for no u, and its
+   violation, bound, is the same for every u, so the least-violating inputs are those the
+   other rows leave (the whole box when it is alone) and of those the one nearest to u_nom,
+   which is the relaxed QP's own answer (status "relaxed", feasible False, slack = bound).
+4. Feasibility of {box} intersected with the other rows is decided exactly (one row: the
+   row's maximum over the box, closed form; several rows: the 2-D polygon's candidate
+   vertices). Feasible: the hard QP (2 variables, no slack) is solved (status "solved"),
+   slack = 0. Infeasible: the relaxed QP with one slack per row,
+   min 1/2 ||u - u_nom||^2 + w sum s_i, row_i . u + s_i >= bound_i, s_i >= 0, is solved
+   (status "relaxed", feasible False) and the slack reported is the remaining violation
+   bound_i - row_i . u_safe (> 0). The slack's weight is linear (an exact penalty): with w
+   above the rows' multipliers the relaxed solution is the least-violating input in the box,
+   and of those the nearest to u_nom, up to w's trade-off (a component whose row entry is
+   below its box width / w stops short of its extreme); a quadratic weight as heavy as that
+   made OSQP's ADMM stall (20000 iterations at w = 1e4). So the slack is non-zero exactly
+   when the condition cannot hold inside the box. When every row is violated everywhere in
+   the box (a single infeasible row always is), the relaxed objective is the quadratic
+   1/2 |u - u_nom|^2 - w sum row_i . u + const on the whole box, and its exact minimiser
+   clip(u_nom + w sum row_i) (normalised rows) is the answer, without OSQP.
    OSQP is capped at 2000 iterations (about 1 ms); when it stops short it is retried once
    from a cold start (a warm start from a very different problem can stall ADMM), and should
-   that stop short too (ADMM is slow in a thin wedge between two nearly opposite rows) the
-   2-D problem is solved by enumeration instead and the status says so
-   ("solved_fallback:..." / "relaxed_fallback:...").
+   that stop short too (ADMM is slow in a thin wedge between two nearly opposite rows, or at
+   a degenerate corner of the box) the 2-D problem is solved exactly by enumeration instead
+   (``_fallback``) and the status says so ("solved_fallback:..." / "relaxed_fallback:...").
+   So the answer does not depend on the route, which depends on the warm-start history of
+   the shared problems (and on OSQP's adapted step size): hard answers agree to OSQP's
+   polished accuracy (about 1e-12 measured), relaxed answers to OSQP's tolerance, which is
+   relative to w there (a few 1e-5 at w = 1e6 where OSQP solves them).
+
+Fail-safe. When the screening fails the filter cannot tell where the threat is, so it
+returns a defined conservative command instead of certifying u_nom: the fail-safe target
+
+    u_fs = [v_dot_lo(v), 0]
+
+the box's least speed rate at the measured ground speed v (the hardest braking the box
+allows; at or below v_min it is the least acceleration that brings the speed back into
+range) and no change of course. Why this command: slowing down lowers the closure rate
+against any intruder ahead or crossing (the encounters this filter is built for), shortens
+the distance flown on bad numbers and buys the fusion time to recover, and a multirotor's
+natural safe state is the hover; holding the course keeps the flight path predictable for
+the pilot and for the other aircraft (a turn chosen from bad numbers can turn into the
+threat) and keeps the cameras, which look along the course, on the sector they were
+watching. It does not help against an intruder overtaking from behind; no single command is
+safe against an unknown geometry. This is what a flight-test engineer expects of a filter
+that has lost its inputs: decelerate, hold, and say so. The status names the cause:
+
+- "fail_safe:nonfinite_odometry": a non-finite number anywhere in the odometry. The
+  odometry is the reference of every row (own velocity, course, the estimates' propagation),
+  so no row is built: u_safe = u_fs with v the odometry's horizontal speed, or, when that
+  speed is itself not finite, u_safe = [v_dot_min_mps2, 0] (the box's least speed rate at
+  any speed). u_nom is not needed (the nominal controller fed the same odometry gives NaN).
+- "fail_safe:nonfinite_estimate": a non-finite number anywhere in an estimate (a broken
+  fusion upstream, whether or not that track is confirmed), or a confirmed intruder whose
+  CBF row is not finite (numbers so large that the row overflows; likewise, numbers so large
+  that their sum overflows count as non-finite).
+- "fail_safe:range_below_min": a confirmed intruder at a range below ``MIN_RANGE_M``,
+  d <= 0 included, as given or as propagated: the line of sight, and so the CBF row, is not
+  defined (d = 0) or is dominated by rounding (b = w^2 / d, n d^(n-1) d_dot grow without
+  bound): the intruder is on the ownship, the maximum threat. It is not clamped to a row.
+
+  For the two estimate causes, the offending estimates get no row; the good confirmed
+  estimates keep theirs, and u_fs replaces u_nom as the QP's target: u_safe is the input
+  nearest to brake-and-hold that keeps every trustworthy CBF condition (it may turn away
+  from a good track; steps 2-4 with u_nom := u_fs; feasible and slack as there). In every
+  fail-safe case active is True (u_nom was not certified) and u_nom is reported as given.
+  When both estimate causes occur, "nonfinite_estimate" is reported.
 
 Both QPs are set up once at construction with a fixed sparsity pattern (max_intruders rows;
 unused rows have zero coefficients and bounds -inf) and are updated (q, A values, l, u) and
@@ -54,6 +114,19 @@ from visafe.types import IntruderEstimate, Odometry
 
 _INF = 1e30  # OSQP_INFTY
 _FEAS_TOL = 1e-9  # feasibility tolerance on a normalised row, units of u
+_ZERO_ROW = 1e-9  # a row with both |coefficients| below this is zero (module step 3)
+
+MIN_RANGE_M = 1e-3
+"""Least range of a confirmed intruder with a CBF row, m; below it the filter fails safe."""
+FAIL_SAFE_NONFINITE_ODOMETRY = "fail_safe:nonfinite_odometry"
+FAIL_SAFE_NONFINITE_ESTIMATE = "fail_safe:nonfinite_estimate"
+FAIL_SAFE_RANGE_BELOW_MIN = "fail_safe:range_below_min"
+FAIL_SAFE_STATUSES = (
+    FAIL_SAFE_NONFINITE_ODOMETRY,
+    FAIL_SAFE_NONFINITE_ESTIMATE,
+    FAIL_SAFE_RANGE_BELOW_MIN,
+)
+"""The fail-safe statuses (module docstring); each starts with "fail_safe:"."""
 _EMPTY = np.zeros(0)
 _EMPTY.flags.writeable = False
 _EMPTY_ROWS = np.zeros((0, 2))
@@ -74,12 +147,14 @@ class CertifiedCommand:
         cbf_bound: (m,) the rows' lower bounds lam h - n d^(n-1) d_dot - k b.
         margin: (m,) row . u_safe - bound (>= 0 where the condition holds).
         slack: (m,) violation bound - row . u_safe left by the relaxed QP; zeros when feasible.
-        active: True when u_nom (clipped to the box) violated a CBF row, so u_safe was solved.
+        active: True when u_nom (clipped to the box) violated a CBF row, so u_safe was solved,
+            and in every fail-safe case (u_nom was not certified).
         feasible: False when the CBF condition cannot hold inside the box (relaxed solve).
         solve_time_s: wall time of the QP update(s) and solve(s), s (0 without a solve).
         status: "no_intruder", "inactive", "solved", "relaxed"; "solved_fallback:<osqp status>"
             / "relaxed_fallback:<osqp status>" when OSQP stopped short and the 2-D problem was
-            solved by enumeration instead (see ``_fallback``).
+            solved by enumeration instead (see ``_fallback``); one of
+            :data:`FAIL_SAFE_STATUSES` when the filter failed safe (see the module).
     """
 
     u_safe: np.ndarray
@@ -245,55 +320,95 @@ class SafetyFilter:
         odometry: Odometry,
         v_own: float,
         chi_own: float,
-    ) -> list[tuple[float, float, float, float, int]]:
-        """(h, row0, row1, bound, track_id) per confirmed estimate, at the odometry's time."""
+    ) -> tuple[list[tuple[float, float, float, float, int]], str]:
+        """Rows (h, row0, row1, bound, track_id) at the odometry's time, and the fail-safe cause.
+
+        The cause is "" or a fail-safe status (module docstring); the estimates that caused it
+        have no row. The odometry has been screened already.
+        """
         vn, ve = odometry.v_ned[:2].tolist()
         t_odo = float(odometry.time_s)
         out = []
+        fail = ""
         for est in estimates:
+            v_int = est.v_int_ne.tolist()
+            d, th, t_est = est.d_m, est.theta_rad, est.time_s
+            # one sum screens every number: NaN and inf propagate through it
+            if not math.isfinite(
+                d + th + t_est + est.d_dot_mps + est.theta_dot_rad_s + est.chi_int_rad
+                + est.dz_m + sum(v_int)
+            ):
+                fail = FAIL_SAFE_NONFINITE_ESTIMATE
+                continue
             if not est.confirmed:
                 continue
-            vin, vie = est.v_int_ne[:2].tolist()
-            d, th = float(est.d_m), float(est.theta_rad)
-            dt = t_odo - float(est.time_s)
-            if dt > 0.0:
+            d, th = float(d), float(th)
+            vin, vie = v_int[0], v_int[1]
+            dt = t_odo - float(t_est)
+            if dt > 0.0 and d >= MIN_RANGE_M:
                 dt = min(dt, self.max_extrapolation_s)
                 pn = d * math.cos(th) + (vin - vn) * dt
                 pe = d * math.sin(th) + (vie - ve) * dt
                 d, th = math.hypot(pn, pe), math.atan2(pe, pn)
-            if not math.isfinite(d):
-                raise ControlError(
-                    f"SafetyFilter.certify: estimate {est.track_id} has non-finite d_m {est.d_m}"
-                )
-            h, _, _, r0, r1, bnd = cbf_row_scalars(
-                max(d, 1e-3), th, v_own, chi_own, vin, vie, self.params
-            )
+            if not d >= MIN_RANGE_M:  # on the ownship (d <= 0 included): no line of sight
+                fail = fail or FAIL_SAFE_RANGE_BELOW_MIN
+                continue
+            h, _, _, r0, r1, bnd = cbf_row_scalars(d, th, v_own, chi_own, vin, vie, self.params)
+            if not math.isfinite(h + r0 + r1 + bnd):
+                fail = FAIL_SAFE_NONFINITE_ESTIMATE
+                continue
+            if abs(r0) < _ZERO_ROW and abs(r1) < _ZERO_ROW:
+                r0 = r1 = 0.0
             out.append((h, r0, r1, bnd, int(est.track_id)))
         if len(out) > self.max_intruders:
             out.sort(key=lambda r: -r[0])
             del out[self.max_intruders :]
-        return out
+        return out, fail
 
     def certify(
         self, estimates: Sequence[IntruderEstimate], odometry: Odometry, u_nom: np.ndarray
     ) -> CertifiedCommand:
-        """Certify u_nom (2,) = [v_dot m/s^2, chi_dot rad/s] against the confirmed estimates."""
+        """Certify u_nom (2,) = [v_dot m/s^2, chi_dot rad/s] against the confirmed estimates.
+
+        Raises ControlError when u_nom is not of shape (2,), or not finite while the odometry
+        is (a caller's error); every non-finite estimate or odometry gives a fail-safe command
+        instead (module docstring).
+        """
         u_nom = np.array(u_nom, dtype=float)
-        if u_nom.shape != (2,) or not (math.isfinite(u_nom[0]) and math.isfinite(u_nom[1])):
+        if u_nom.shape != (2,):
             raise ControlError(
                 f"SafetyFilter.certify: u_nom must be finite, shape (2,), got {u_nom}"
             )
-        vn, ve = odometry.v_ned[:2].tolist()
+        v, p = odometry.v_ned.tolist(), odometry.p_ned.tolist()
+        e, om = odometry.euler_rad.tolist(), odometry.omega_body.tolist()
+        vn, ve = v[0], v[1]
         v_own = math.hypot(vn, ve)
+        # one sum screens every number of the odometry: NaN and inf propagate through it
+        if not math.isfinite(
+            odometry.time_s + v[0] + v[1] + v[2] + p[0] + p[1] + p[2]
+            + e[0] + e[1] + e[2] + om[0] + om[1] + om[2]
+        ):
+            if math.isfinite(v_own):
+                lo, _, w = self.limits.box_scalars(v_own)
+            else:
+                lo, w = self.limits.v_dot_min_mps2, self.limits.chi_dot_max_rad_s
+            return self._fail_safe([], u_nom, (lo, lo, -w, w), FAIL_SAFE_NONFINITE_ODOMETRY)
+        u0, u1 = u_nom.tolist()
+        if not (math.isfinite(u0) and math.isfinite(u1)):
+            raise ControlError(
+                f"SafetyFilter.certify: u_nom must be finite, shape (2,), got {u_nom}"
+            )
         if v_own < _SPEED_FOR_COURSE_MPS:
-            chi_own = float(odometry.euler_rad[2])
+            chi_own = e[2]
         else:
             chi_own = math.atan2(ve, vn)
-        rows = self._rows(estimates, odometry, v_own, chi_own)
-        m = len(rows)
-        if m == 0:
+        rows, fail = self._rows(estimates, odometry, v_own, chi_own)
+        lo, hi, w = self.limits.box_scalars(v_own)
+        if fail:
+            return self._fail_safe(rows, u_nom, (lo, hi, -w, w), fail)
+        if not rows:
             return _certified(
-                u_safe=u_nom.copy(),
+                u_safe=np.array([min(max(u0, lo), hi), min(max(u1, -w), w)]),
                 u_nom=u_nom,
                 track_ids=(),
                 h=_EMPTY,
@@ -307,8 +422,42 @@ class SafetyFilter:
                 solve_time_s=0.0,
                 status="no_intruder",
             )
-        lo, hi, w = self.limits.box_scalars(v_own)
         return self._filter(rows, u_nom, (lo, hi, -w, w))
+
+    def _fail_safe(
+        self,
+        rows: list[tuple[float, float, float, float, int]],
+        u_nom: np.ndarray,
+        box: tuple[float, float, float, float],
+        status: str,
+    ) -> CertifiedCommand:
+        """Return the fail-safe command (module docstring) with status ``status``, active True.
+
+        u_fs = [box[0], 0] (the box's least v_dot, no course change), certified against the
+        trustworthy rows (h, row0, row1, bound, id) when there are any; box is
+        (v_dot_lo, v_dot_hi, chi_dot_lo, chi_dot_hi), [m/s^2, rad/s].
+        """
+        target = np.array([box[0], 0.0])
+        if not rows:
+            return _certified(
+                u_safe=target,
+                u_nom=u_nom,
+                track_ids=(),
+                h=_EMPTY,
+                h_max=math.nan,
+                cbf_row=_EMPTY_ROWS,
+                cbf_bound=_EMPTY,
+                margin=_EMPTY,
+                slack=_EMPTY,
+                active=True,
+                feasible=True,
+                solve_time_s=0.0,
+                status=status,
+            )
+        res = self._filter(rows, target, box)
+        fields = dict(vars(res))
+        fields.update(u_nom=u_nom, active=True, status=status)
+        return _certified(**fields)
 
     def solve_qp(
         self,
@@ -321,7 +470,8 @@ class SafetyFilter:
         """Solve the filter's QP alone: min |u - u_nom|^2, rows (m, 2) . u >= bounds (m,), box.
 
         For tests and tools; ``certify`` builds the rows from the estimates and calls the same
-        code. The result's h is nan and its track ids are 0..m-1.
+        code. The result's h is nan and its track ids are 0..m-1. Every input must be finite
+        (ControlError otherwise); rows below the zero threshold are zero (module step 3).
         """
         rows = np.asarray(rows, dtype=float).reshape(-1, 2)
         bounds = np.asarray(bounds, dtype=float).reshape(-1)
@@ -330,10 +480,16 @@ class SafetyFilter:
                 f"SafetyFilter.solve_qp: need 1..{self.max_intruders} rows (m, 2) and bounds "
                 f"(m,), got {rows.shape} and {bounds.shape}"
             )
+        for name, val in (("rows", rows), ("bounds", bounds), ("u_nom", u_nom),
+                          ("u_min", u_min), ("u_max", u_max)):
+            if not np.all(np.isfinite(np.asarray(val, dtype=float))):
+                raise ControlError(f"SafetyFilter.solve_qp: {name} must be finite, got {val}")
         if not np.all(np.asarray(u_min) <= np.asarray(u_max)):
             raise ControlError(f"SafetyFilter.solve_qp: need u_min <= u_max, got {u_min}, {u_max}")
         lst = [
-            (math.nan, float(r[0]), float(r[1]), float(b), i)
+            (math.nan, 0.0, 0.0, float(b), i)
+            if abs(r[0]) < _ZERO_ROW and abs(r[1]) < _ZERO_ROW
+            else (math.nan, float(r[0]), float(r[1]), float(b), i)
             for i, (r, b) in enumerate(zip(rows, bounds, strict=True))
         ]
         box = (float(u_min[0]), float(u_max[0]), float(u_min[1]), float(u_max[1]))
@@ -345,7 +501,7 @@ class SafetyFilter:
         u_nom: np.ndarray,
         box: tuple[float, float, float, float],
     ) -> CertifiedCommand:
-        """Run steps 2-3 of the module docstring for rows (h, row0, row1, bound, id)."""
+        """Run steps 2-4 of the module docstring for rows (h, row0, row1, bound, id)."""
         lo0, hi0, lo1, hi1 = box
         u0, u1 = float(u_nom[0]), float(u_nom[1])
         c0, c1 = min(max(u0, lo0), hi0), min(max(u1, lo1), hi1)
@@ -357,33 +513,56 @@ class SafetyFilter:
 
         t0 = time.perf_counter()
         rows_n = []
+        zero_violated = False  # a zero row with bound > 0: violated by bound, whatever u is
         for _, r0, r1, bnd, _ in rows:
-            nrm = max(math.hypot(r0, r1), 1e-12)
+            if r0 == 0.0 and r1 == 0.0:  # a zero row (module step 3): no OSQP
+                zero_violated = zero_violated or bnd > 0.0
+                continue
+            nrm = math.hypot(r0, r1)
             rows_n.append((r0 / nrm, r1 / nrm, bnd / nrm))
+        if not rows_n:  # only zero rows, one violated: every u violates it equally
+            solve_time = time.perf_counter() - t0
+            return self._result(rows, u_nom, c0, c1, True, False, solve_time, "relaxed")
         if len(rows_n) == 1:
             r0, r1, bnd = rows_n[0]
             best = max(r0 * lo0, r0 * hi0) + max(r1 * lo1, r1 * hi1)
-            feasible = best >= bnd - _FEAS_TOL
+            hard = best >= bnd - _FEAS_TOL
         else:
             arr = np.array(rows_n)
-            feasible = feasible_in_box(
+            hard = feasible_in_box(
                 arr[:, :2], arr[:, 2], np.array([lo0, lo1]), np.array([hi0, hi1])
             )
-        if feasible:
+        if hard:  # the rows with a normal can hold together: the hard QP
             x, status = self._solve(self._hard, rows_n, box, u0, u1)
             if status != "solved":  # ADMM too slow (a thin wedge of several rows): exact 2-D
-                x = _fallback(rows_n, box, u0, u1, relaxed=False)
+                x = _fallback(rows_n, box, u0, u1, False, self.slack_weight)
                 if x is None:  # numerically borderline: relax instead
-                    feasible = False
+                    hard = False
                 else:
                     status = f"solved_fallback:{status}"
-        if not feasible:
-            x, status = self._solve(self._rel, rows_n, box, u0, u1)
-            if status == "solved":
-                status = "relaxed"
+        if not hard:
+            # every row violated everywhere in the box (one infeasible row always is): the
+            # relaxed objective is the quadratic 1/2 |u - u_nom|^2 - w sum r_i . u + const on
+            # the whole box, minimised exactly by clip(u_nom + w sum r_i)
+            w = self.slack_weight
+            g0, g1, everywhere = u0, u1, True
+            for r0, r1, bnd in rows_n:
+                if max(r0 * lo0, r0 * hi0) + max(r1 * lo1, r1 * hi1) >= bnd - _FEAS_TOL:
+                    everywhere = False
+                    break
+                g0, g1 = g0 + w * r0, g1 + w * r1
+            if everywhere:
+                x, status = (g0, g1), "relaxed"
             else:
-                x = _fallback(rows_n, box, u0, u1, relaxed=True)
-                status = f"relaxed_fallback:{status}"
+                x, status = self._solve(self._rel, rows_n, box, u0, u1)
+                if status == "solved":
+                    status = "relaxed"
+                else:
+                    x = _fallback(rows_n, box, u0, u1, True, self.slack_weight)
+                    status = f"relaxed_fallback:{status}"
+        feasible = hard and not zero_violated
+        if hard and zero_violated:  # the other rows' exact answer, but a row is violated
+            status = "relaxed" if status == "solved" else "relaxed_" + status[len("solved_") :]
         solve_time = time.perf_counter() - t0
         s0, s1 = min(max(float(x[0]), lo0), hi0), min(max(float(x[1]), lo1), hi1)
         return self._result(rows, u_nom, s0, s1, True, feasible, solve_time, status)
@@ -460,33 +639,52 @@ def _fallback(
     u0: float,
     u1: float,
     relaxed: bool,
+    slack_weight: float,
 ) -> np.ndarray | None:
-    """Solve the 2-D problem by enumeration when OSQP stops short (max_iter); rare.
+    """Solve the 2-D problem exactly by enumeration when OSQP stops short (max_iter); rare.
 
-    Candidates: u_nom clipped, the box corners, u_nom's projection onto every constraint line
-    (rows and box edges) and every pairwise intersection of those lines, all in the box. Hard
-    (relaxed False): the nearest feasible candidate, which is exact (a strictly convex QP's
-    optimum is u_nom, a projection onto one line, or a vertex); None when none is feasible.
-    Relaxed: the candidate with the least total violation, then the nearest (approximate).
+    rows_n: (r0, r1, bound) per row, unit normals; box: (v_dot_lo, v_dot_hi, chi_dot_lo,
+    chi_dot_hi); (u0, u1): u_nom. Both problems are strictly convex, so their optimum is one
+    of finitely many candidates, and the best candidate is the exact optimum:
+
+    Hard (relaxed False): min |u - u_nom|^2 over the rows and the box. The optimum is u_nom
+    clipped, u_nom's projection onto one constraint line (rows and box edges), or a vertex
+    where two of those lines meet; the nearest feasible candidate. None when none is.
+
+    Relaxed: min 1/2 |u - u_nom|^2 + w sum_i max(0, bound_i - r_i . u) over the box, the
+    relaxed QP with its slacks eliminated (w = slack_weight). With V the rows violated at the
+    optimum and L those it lies on, the optimum minimises 1/2 |u - g_V|^2, g_V = u_nom + w
+    sum_V r_i, over {r_i . u = bound_i, i in L} and the box: g_V clipped, g_V's projection onto
+    one row's line, or a vertex (two lines, rows or box edges). Every subset V (at most 2^m,
+    m <= max_intruders) gives its candidates; the one with the least objective is the optimum.
+    So the fallback returns the relaxed QP's own answer, not an approximation of it.
     """
     lo0, hi0, lo1, hi1 = box
+    m = len(rows_n)
     normals = np.array([(r0, r1) for r0, r1, _ in rows_n] + [(1, 0), (-1, 0), (0, 1), (0, -1)])
     offsets = np.array([b for _, _, b in rows_n] + [lo0, -hi0, lo1, -hi1])
     u = np.array([u0, u1])
     lo, hi = np.array([lo0, lo1]), np.array([hi0, hi1])
-    cands = [np.clip(u, lo, hi)]
-    cands += [np.array(c) for c in ((lo0, lo1), (lo0, hi1), (hi0, lo1), (hi0, hi1))]
-    cands += list(u + (offsets - normals @ u)[:, None] * normals)  # unit normals
-    i, j = np.triu_indices(len(offsets), k=1)
+    if relaxed:  # g_V for every subset V of the rows (V empty: u_nom)
+        subsets = (np.arange(2**m)[:, None] >> np.arange(m)) & 1
+        targets = u + slack_weight * (subsets @ normals[:m])
+        lines = normals[:m], offsets[:m]
+    else:
+        targets = u[None, :]
+        lines = normals, offsets
+    cands = [np.clip(targets, lo, hi)]
+    for nv, c in zip(*lines, strict=True):  # projections onto each line (unit normals)
+        cands.append(targets + (c - targets @ nv)[:, None] * nv)
+    i, j = np.triu_indices(len(offsets), k=1)  # vertices: box corners included
     det = normals[i, 0] * normals[j, 1] - normals[i, 1] * normals[j, 0]
     ok = np.abs(det) > 1e-12
     i, j, det = i[ok], j[ok], det[ok]
     x = (offsets[i] * normals[j, 1] - offsets[j] * normals[i, 1]) / det
     y = (normals[i, 0] * offsets[j] - normals[j, 0] * offsets[i]) / det
-    pts = np.vstack([np.array(cands), np.stack([x, y], axis=1)])
+    cands.append(np.stack([x, y], axis=1))
+    pts = np.vstack(cands)
     pts = pts[np.all((pts >= lo - 1e-9) & (pts <= hi + 1e-9), axis=1)]
     pts = np.clip(pts, lo, hi)
-    m = len(rows_n)
     margins = pts @ normals[:m].T - offsets[:m]
     dist = np.sum((pts - u) ** 2, axis=1)
     if not relaxed:
@@ -494,8 +692,8 @@ def _fallback(
         if not np.any(feas):
             return None
         return pts[feas][np.argmin(dist[feas])]
-    violation = np.sum(np.maximum(-margins, 0.0), axis=1)
-    return pts[np.lexsort((dist, np.round(violation, 12)))[0]]
+    cost = 0.5 * dist + slack_weight * np.sum(np.maximum(-margins, 0.0), axis=1)
+    return pts[np.argmin(cost)]
 
 
 class _QP:

@@ -233,14 +233,21 @@ def test_certify_matches_closed_form_on_random_encounters(filt, d, th, v, vi, ci
     r, b = res.cbf_row[0], res.cbf_bound[0]
     feasible = _max_over_box(r / np.linalg.norm(r), lo, hi) >= b / np.linalg.norm(r)
     assume(abs(_max_over_box(r, lo, hi) - b) > 1e-7)  # not on the razor's edge
+    # judge the answer, not the route: the shared filter's warm-start history decides whether
+    # OSQP converges or the exact 2-D fallback answers ("..._fallback:<osqp status>")
     if r @ u_nom >= b:
         assert res.status == "inactive" and np.array_equal(res.u_safe, u_nom)
     elif feasible:
-        assert res.status == "solved" and res.feasible and res.slack[0] == 0.0
+        assert res.status == "solved" or res.status.startswith("solved_fallback:"), res.status
+        assert res.feasible and res.slack[0] == 0.0
         np.testing.assert_allclose(res.u_safe, closed_form_one_row(r, b, u_nom, lo, hi), atol=1e-6)
         assert r @ res.u_safe - b >= -1e-7  # the CBF condition holds at the solution
     else:
-        assert res.status == "relaxed" and not res.feasible and res.slack[0] > 0.0
+        assert res.status == "relaxed" or res.status.startswith("relaxed_fallback:"), res.status
+        assert not res.feasible and res.slack[0] > 0.0
+        # the least-violating input in the box, up to the linear weight's trade-off (KKT)
+        tol = 1e-6 + float(np.sum((hi - lo) ** 2)) / filt.slack_weight * np.linalg.norm(r)
+        assert r @ res.u_safe == pytest.approx(_max_over_box(r, lo, hi), abs=tol)
     assert res.h[0] == pytest.approx(barrier(est.d_m, est.d_dot_mps, filt.params), abs=1e-9)
 
 
