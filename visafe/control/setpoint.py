@@ -32,6 +32,12 @@ turns the heading at psi_dot* is
 
 (at the cruise pitch of -29.6 deg: 0.87 psi_dot*, i.e. the 1/cos(pitch) = 1.14 overshoot of
 the reference data removed). |cos(phi)| is floored at 0.5 against a degenerate attitude.
+
+Fail safe. An odometry with a non-finite number in what the setpoint is built from (velocity,
+attitude, and the down position when holding an altitude) cannot give a trustworthy setpoint:
+the converter then commands a hover, v_ned = 0 and yaw rate 0, with ``fail_safe`` True. The
+autopilot brakes to a stop on its own state estimate, which is the same brake-and-hold the
+safety filter falls back to; the command basis restarts from the next good odometry.
 """
 
 from __future__ import annotations
@@ -58,13 +64,15 @@ class SetpointCommand:
         v_ned: (3,) commanded velocity, NED, m/s.
         yaw_rate_rad_s: commanded yaw rate about the body z axis, positive N->E, rad/s.
         v_cmd_mps: commanded horizontal speed, m/s.
-        chi_cmd_rad: commanded course, rad.
+        chi_cmd_rad: commanded course, rad (the last good one on a fail-safe hover; 0 if none).
+        fail_safe: True when the odometry was not finite and this is the hover command.
     """
 
     v_ned: np.ndarray
     yaw_rate_rad_s: float
     v_cmd_mps: float
     chi_cmd_rad: float
+    fail_safe: bool = False
 
 
 class SetpointConverter:
@@ -143,6 +151,13 @@ class SetpointConverter:
         u_v, u_chi = u.tolist()
         if not (math.isfinite(u_v) and math.isfinite(u_chi)):
             raise ControlError(f"SetpointConverter: u_safe must be finite, shape (2,), got {u}")
+        if not self._odometry_is_finite(odometry):
+            chi_last = self._prev[1] if self._prev is not None else 0.0
+            self._prev = None
+            return SetpointCommand(
+                v_ned=np.zeros(3), yaw_rate_rad_s=0.0, v_cmd_mps=0.0, chi_cmd_rad=chi_last,
+                fail_safe=True,
+            )
         if self.basis == "command" and self._prev is not None:
             v0, chi0 = self._prev
         else:
@@ -171,3 +186,9 @@ class SetpointConverter:
         return SetpointCommand(
             v_ned=v_ned, yaw_rate_rad_s=r_cmd, v_cmd_mps=v_cmd, chi_cmd_rad=chi_cmd
         )
+
+    def _odometry_is_finite(self, odometry: Odometry) -> bool:
+        values = odometry.v_ned.tolist() + odometry.euler_rad.tolist()
+        if self.z_ref_m is not None:
+            values.append(float(odometry.p_ned[2]))
+        return all(math.isfinite(v) for v in values)

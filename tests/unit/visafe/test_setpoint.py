@@ -147,3 +147,33 @@ def test_body_z_factor_against_arducopter_sitl(arducopter_reference_dir, name, r
     want = math.radians(cmd.mean())
     r = conv.convert(np.array([0.0, want]), o).yaw_rate_rad_s
     assert r * math.cos(o.euler_rad[0]) / math.cos(o.euler_rad[1]) == pytest.approx(want)
+
+
+@pytest.mark.parametrize("basis", ["odometry", "command", "lead"])
+@pytest.mark.parametrize(
+    "field, index, value",
+    [("v_ned", 0, math.nan), ("v_ned", 1, math.inf), ("v_ned", 2, -math.inf),
+     ("euler_rad", 0, math.nan), ("euler_rad", 1, math.nan), ("euler_rad", 2, math.inf),
+     ("p_ned", 2, math.nan)],
+)
+def test_nonfinite_odometry_commands_a_hover(basis, field, index, value):
+    conv = SetpointConverter(0.02, basis=basis, z_ref_m=-30.0)
+    good = conv.convert(np.array([0.5, 0.1]), odo(8.0, 0.5))
+    assert not good.fail_safe
+    bad = odo(8.0, 0.5)
+    getattr(bad, field)[index] = value
+    sp = conv.convert(np.array([0.5, 0.1]), bad)
+    assert sp.fail_safe
+    assert sp.v_ned.tolist() == [0.0, 0.0, 0.0] and sp.yaw_rate_rad_s == 0.0 and sp.v_cmd_mps == 0.0
+    assert sp.chi_cmd_rad == good.chi_cmd_rad  # the last good course, for the log
+    # the next good odometry restarts the command basis from the measured state
+    again = conv.convert(np.array([0.0, 0.0]), odo(8.0, 0.5))
+    assert not again.fail_safe and again.v_cmd_mps == pytest.approx(8.0)
+
+
+def test_nonfinite_position_is_ignored_without_an_altitude_to_hold():
+    conv = SetpointConverter(0.02, z_ref_m=None)
+    bad = odo(8.0, 0.5)
+    bad.p_ned[2] = math.nan
+    sp = conv.convert(np.array([0.0, 0.0]), bad)
+    assert not sp.fail_safe and math.isfinite(sp.v_cmd_mps) and sp.v_ned[2] == 0.0
