@@ -58,7 +58,8 @@ class AdapterTimeouts:
 
     Attributes:
         heartbeat_wall_s: first heartbeat after connecting.
-        params_ap_s: the parameter download.
+        params_ap_s: the parameter download (ArduCopter SITL V4.7 needs about 30 s of
+            autopilot time for its 1349 parameters: see download_parameters).
         armable_ap_s: GPS fix, EKF position and pre-arm checks (SITL: about 42 s).
         command_ack_wall_s: one COMMAND_ACK (each command is tried 3 times).
         mode_ap_s: the heartbeat showing the new mode / armed state.
@@ -75,7 +76,7 @@ class AdapterTimeouts:
     """
 
     heartbeat_wall_s: float = 30.0
-    params_ap_s: float = 20.0
+    params_ap_s: float = 60.0
     armable_ap_s: float = 120.0
     command_ack_wall_s: float = 3.0
     mode_ap_s: float = 5.0
@@ -114,8 +115,11 @@ class LinkCounters:
     Lost: every sender (system id, component id) numbers its packets with an 8-bit ``seq``;
     a jump from ``a`` to ``b`` means ``(b - a - 1) mod 256`` packets of that sender never
     arrived (undercounted only if 256 or more in a row vanish). The same ``seq`` twice is a
-    duplicate, not a loss. Corrupted: what pymavlink's parser could not decode (``BAD_DATA``:
-    a bad CRC, a length that does not fit, bytes that start no packet; one per such run).
+    duplicate, not a loss. Corrupted: a packet pymavlink's parser could not decode (a bad CRC,
+    flags that do not fit); a corrupted packet's number never arrives intact, so it counts as
+    lost too. Bytes between packets that start none ("Bad prefix", one count per run) are
+    counted apart as ``noise_runs``: ArduCopter prints its boot text ("Init Gyro***") on
+    SERIAL0, the MAVLink port.
     """
 
     def __init__(self) -> None:
@@ -125,12 +129,16 @@ class LinkCounters:
         self.lost = 0
         self.corrupted = 0
         self.duplicated = 0
+        self.noise_runs = 0
 
     def count(self, msg: mavlink.MAVLink_message) -> None:
         """Count one message as the parser delivered it."""
         with self._lock:
             if msg.get_type() == "BAD_DATA":
-                self.corrupted += 1
+                if str(getattr(msg, "reason", "")).startswith("Bad prefix"):
+                    self.noise_runs += 1
+                else:
+                    self.corrupted += 1
                 return
             source = (msg.get_srcSystem(), msg.get_srcComponent())
             seq = int(msg.get_seq())
@@ -145,13 +153,18 @@ class LinkCounters:
                 self.lost += (seq - last - 1) % 256
 
     def as_dict(self) -> dict[str, int]:
-        """The counts (packets), keys prefixed ``mavlink_``; ``mavlink_sources``: senders seen."""
+        """The counts (packets; noise in runs), keys prefixed ``mavlink_``; senders seen."""
         with self._lock:
             return {"mavlink_packets_received": self.received,
                     "mavlink_packets_lost": self.lost,
                     "mavlink_packets_corrupted": self.corrupted,
                     "mavlink_packets_duplicated": self.duplicated,
+                    "mavlink_noise_runs": self.noise_runs,
                     "mavlink_sources": len(self._last_seq)}
+
+
+def _dropped(*_args: object, **_kwargs: object) -> None:
+    """Stands in for a DroneKit sender that must not send (see DroneKitAdapter.connect)."""
 
 
 def version_string(flight_sw_version: int, flight_custom_version: bytes | list[int],
@@ -177,11 +190,16 @@ class DroneKitAdapter:
         stream_hz: rate requested for LOCAL_POSITION_NED and ATTITUDE (>= 24), Hz.
         timeouts: wait limits.
         process_check: returns a message when the autopilot's process has exited, else None.
+        resend_setpoints: re-send the last velocity setpoint when none was sent for
+            ``timeouts.keepalive_ap_s`` (from DroneKit's thread, as telemetry arrives). The
+            lockstep ownship turns it off: a re-send would reach SITL at a frame set by the
+            wall clock, and its loop sends a setpoint every control step anyway.
     """
 
     def __init__(self, connection: str, site: Site, *, stream_hz: float = 50.0,
                  timeouts: AdapterTimeouts | None = None,
-                 process_check: Callable[[], str | None] | None = None) -> None:
+                 process_check: Callable[[], str | None] | None = None,
+                 resend_setpoints: bool = True) -> None:
         if stream_hz < 24.0:
             raise ValueError(f"stream_hz: {stream_hz} must be >= 24 Hz")
         self.connection = connection
@@ -189,6 +207,7 @@ class DroneKitAdapter:
         self.stream_hz = stream_hz
         self.timeouts = timeouts or AdapterTimeouts()
         self._process_check = process_check
+        self.resend_setpoints = resend_setpoints
         self.vehicle: dronekit.Vehicle | None = None
         self._cond = threading.Condition()
         self._last_msg_wall: float | None = None
@@ -271,7 +290,8 @@ class DroneKitAdapter:
             self._lpos = (t, np.array([msg.x, msg.y, msg.z]), np.array([msg.vx, msg.vy, msg.vz]))
             self._lpos_wall = time.monotonic()
             self._cond.notify_all()
-            resend = (self._last_setpoint is not None and self._last_setpoint_ap is not None
+            resend = (self.resend_setpoints and self._last_setpoint is not None
+                      and self._last_setpoint_ap is not None
                       and t - self._last_setpoint_ap > self.timeouts.keepalive_ap_s)
         if resend and self._last_setpoint is not None:
             self._send_velocity(self._last_setpoint)
@@ -343,8 +363,12 @@ class DroneKitAdapter:
 
     # ------------------------------------------------------------------ waits
 
-    def _fault_if_dead(self) -> None:
-        """Raise LINK_LOST / PROCESS_EXITED if the autopilot is gone (call holding _cond)."""
+    def _fault_if_dead(self, silence_is_loss: bool = True) -> None:
+        """Raise LINK_LOST / PROCESS_EXITED if the autopilot is gone (call holding _cond).
+
+        ``silence_is_loss``: no message for ``link_loss_wall_s`` of wall time is a lost link
+        (not for a lockstep SITL, which is silent while the loop holds its clock).
+        """
         if self._process_check is not None:
             why = self._process_check()
             if why is not None:
@@ -353,7 +377,7 @@ class DroneKitAdapter:
         if handler is not None and not handler._alive:
             raise OwnshipFault(OwnshipFaultKind.LINK_LOST,
                                f"MAVLink connection closed: {handler._death_error}")
-        if self._last_msg_wall is not None:
+        if silence_is_loss and self._last_msg_wall is not None:
             silent = time.monotonic() - self._last_msg_wall
             if silent > self.timeouts.link_loss_wall_s:
                 raise OwnshipFault(OwnshipFaultKind.LINK_LOST,
@@ -476,6 +500,11 @@ class DroneKitAdapter:
         # undecodable bytes as BAD_DATA messages (counted: LinkCounters), not exceptions that
         # DroneKit swallows
         vehicle._handler.master.mav.robust_parsing = True
+        # DroneKit's own parameter watchdog asks for up to 51 missing parameters at a time,
+        # on its wall clock, for as long as its bookkeeping (reset whenever the count changes)
+        # says some are missing; the adapter keeps its own and asks at a pace ArduPilot can
+        # answer (its request queue holds 20 and drops the rest): DroneKit's is switched off
+        vehicle._handler.master.mav.param_request_read_send = _dropped
         self.vehicle = vehicle
         port = getattr(vehicle._handler.master, "port", None)
         if isinstance(port, socket.socket):  # bursts (parameters at speed-up 10) must not drop
@@ -519,37 +548,60 @@ class DroneKitAdapter:
                     self._param_indices.add(int(msg.param_index))
             self._cond.notify_all()
 
-    def download_parameters(self) -> None:
-        """Fetch all parameters (PARAM_REQUEST_LIST, then the missing ones); read FRAME_CLASS.
+    PARAM_FILL_PERIOD_AP_S = 0.05
+    """Autopilot time between two batches of by-index parameter requests, s."""
+    PARAM_FILL_BATCH = 10
+    """Parameters asked for by index per batch (ArduPilot queues 20 requests, drops more)."""
+    PARAM_RETRY_AP_S = 1.0
+    """Autopilot time after which a requested parameter that did not come is asked again, s."""
 
-        DroneKit's own bookkeeping restarts whenever the reported parameter count changes,
-        which ArduCopter SITL does while it boots; the adapter keeps its own (by index, with
-        the latest count) and, when no new index came for 0.5 s, asks for the missing ones by
-        index, ten at a time.
+    def download_parameters(self) -> None:
+        """Fetch all parameters: PARAM_REQUEST_LIST, and the missing ones by index; FRAME_CLASS.
+
+        ArduCopter streams the list slowly (measured on SITL V4.7.0-dev: about 12 parameters
+        per second of autopilot time, 1349 in about 110 s, whatever the link: the stream is
+        paced by ArduPilot, and no packet was lost on the way) but answers PARAM_REQUEST_READ
+        from its IO loop at hundreds per second. So, once the count is known, the adapter
+        asks for the missing indices itself, PARAM_FILL_BATCH every PARAM_FILL_PERIOD_AP_S of
+        autopilot time, from the highest index down (the list comes up from 0: the two meet
+        without asking twice), each again after PARAM_RETRY_AP_S if it did not come; all paced
+        in autopilot time, so a speed-up changes nothing. Its bookkeeping is by index with
+        the latest count (the count grows while ArduCopter boots).
         """
-        last_request = 0.0
-        progress = (-1, time.monotonic())
+        last_list = -math.inf  # wall time of the last PARAM_REQUEST_LIST
+        last_fill = -math.inf  # autopilot time of the last batch
+        asked: dict[int, float] = {}  # index -> autopilot time it was last asked for
 
         def loaded() -> bool:
-            nonlocal last_request, progress
-            now = time.monotonic()
+            nonlocal last_list, last_fill
             got = len(self._param_indices)
-            if got != progress[0]:
-                progress = (got, now)
-            if self._param_count == 0:
-                if now - last_request > 2.0:
+            count = self._param_count
+            if count == 0:
+                now = time.monotonic()
+                if now - last_list > 2.0:
                     self._send(self._mav().param_request_list_encode(self._target_system,
                                                                      self._target_component))
-                    last_request = now
-            elif now - progress[1] > 0.5 and now - last_request > 0.3:
-                # stalled: ask for the missing ones by index, a few at a time (ArduPilot
-                # queues at most 20 requests; a new list would restart from index 0)
-                missing = [i for i in range(self._param_count) if i not in self._param_indices]
-                for index in missing[:10]:
+                    last_list = now
+                return False
+            if got >= count:
+                return True
+            t_ap = self._t_boot_s
+            if t_ap is not None and t_ap - last_fill >= self.PARAM_FILL_PERIOD_AP_S:
+                last_fill = t_ap
+                batch = []
+                for index in range(count - 1, -1, -1):
+                    if index in self._param_indices:
+                        continue
+                    if t_ap - asked.get(index, -math.inf) < self.PARAM_RETRY_AP_S:
+                        continue
+                    batch.append(index)
+                    if len(batch) >= self.PARAM_FILL_BATCH:
+                        break
+                for index in batch:
+                    asked[index] = t_ap
                     self._send(self._mav().param_request_read_encode(
                         self._target_system, self._target_component, b"", index))
-                last_request = now
-            return self._param_count > 0 and got >= self._param_count
+            return False
 
         try:
             self._wait(loaded, what="parameter download", kind=OwnshipFaultKind.LINK_LOST,
@@ -558,8 +610,7 @@ class DroneKitAdapter:
             if fault.kind is not OwnshipFaultKind.LINK_LOST or not self._param_indices:
                 raise OwnshipFault(fault.kind, f"{fault} [{len(self._param_indices)} of "
                                    f"{self._param_count} parameters received]") from fault
-            # flying does not need every parameter: go on with what came (measured: ArduCopter
-            # SITL at speed-up 10 sometimes never sends the last ~50 of 1354)
+            # flying does not need every parameter: go on with what came
             _LOG.warning("parameter download incomplete: %d of %d received",
                          len(self._param_indices), self._param_count)
         self.params_expected = self._param_count
@@ -684,10 +735,14 @@ class DroneKitAdapter:
             mavlink.MAV_FRAME_LOCAL_NED, TYPE_MASK_VELOCITY_YAW_RATE, 0, 0, 0,
             float(v[0]), float(v[1]), float(v[2]), 0, 0, 0, 0, float(setpoint.yaw_rate_rad_s)))
 
-    def send_velocity(self, setpoint: VelocitySetpoint) -> None:
-        """Send a GUIDED velocity + yaw-rate setpoint (re-sent every keepalive_ap_s)."""
+    def send_velocity(self, setpoint: VelocitySetpoint, *, silence_is_loss: bool = True) -> None:
+        """Send a GUIDED velocity + yaw-rate setpoint (re-sent every keepalive_ap_s).
+
+        ``silence_is_loss=False`` (lockstep): a link silent in wall time is no fault, since
+        SITL sends nothing while the encounter loop holds its clock (a slow perception step).
+        """
         with self._cond:
-            self._fault_if_dead()
+            self._fault_if_dead(silence_is_loss)
         self._send_velocity(setpoint)
 
     def goto(self, p_ned: np.ndarray, yaw_rad: float, *, tol_m: float = 1.0,
@@ -772,6 +827,16 @@ class DroneKitAdapter:
         """Firmware name and version ('ArduCopter V4.7.0-dev (90700977)' or 'unknown')."""
         with self._cond:
             return self._banner or self._version_msg or "ArduCopter (version unknown)"
+
+    def stop_gcs_heartbeats(self) -> None:
+        """Stop DroneKit's GCS HEARTBEAT (one per second of wall time) for good.
+
+        For the lockstep SITL: a message written at a wall-clock instant reaches SITL at a
+        frame that differs from run to run. ArduCopter needs no GCS heartbeat to fly GUIDED
+        (the GCS failsafe, FS_GCS_ENABLE, is off in ArduPilot's copter defaults).
+        """
+        if self.vehicle is not None:
+            self.vehicle._heartbeat_lastsent = math.inf  # DroneKit sends when now - this > 1 s
 
     def link_stats(self) -> dict[str, int]:
         """The link's packet counts (:class:`LinkCounters`) and the parameters received / expected."""

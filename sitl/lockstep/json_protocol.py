@@ -13,7 +13,8 @@ parser (``JSON::parse_sensors``) is no real JSON parser: it finds ``"<key>":`` w
 (no blank between key, quote and colon), reads vectors with ``sscanf("[%f, %f, %f]")`` and
 needs timestamp (s, absolute physics time), imu.gyro (rad/s, body FRD), imu.accel_body
 (specific force, m/s^2, body FRD), position (m, NED from home), velocity (m/s, NED) and one of
-attitude (roll, pitch, yaw, rad) or quaternion. A reply without one of them is ignored (SITL
+attitude (roll, pitch, yaw, rad) or quaternion; the optional ``no_time_sync`` (1) stops SITL
+pacing its frames against the wall clock. A reply without one of them is ignored (SITL
 waits for the next), a timestamp that goes backwards is a "physics reset".
 
 SITL's clock is an integer microsecond count advanced by ``(timestamp - last) * 1e6``,
@@ -133,10 +134,14 @@ class PhysicsSample:
 
 _REPLY_FORMAT = (
     '\n{"timestamp":%.17g,"imu":{"gyro":[%.9g,%.9g,%.9g],"accel_body":[%.9g,%.9g,%.9g]},'
-    '"position":[%.12g,%.12g,%.12g],"attitude":[%.9g,%.9g,%.9g],"velocity":[%.9g,%.9g,%.9g]}\n'
+    '"position":[%.12g,%.12g,%.12g],"attitude":[%.9g,%.9g,%.9g],"velocity":[%.9g,%.9g,%.9g],'
+    '"no_time_sync":1}\n'
 )
 """Timestamp as an exact double (SITL differences it); position to 1e-12 relative (SITL reads
-doubles); the rest to 9 digits, exact for the single-precision floats SITL reads them into."""
+doubles); the rest to 9 digits, exact for the single-precision floats SITL reads them into.
+``no_time_sync``: SITL does not sleep to hold its ``--speedup`` against the wall clock (the
+physics sets the pace), so the lockstep SITL can run at ``--speedup 1`` flat out (see
+:class:`sitl.lockstep.ownship.LockstepOwnshipConfig`)."""
 
 
 REPLY_ORDER = ("timestamp", "gyro x", "gyro y", "gyro z", "accel_body x", "accel_body y",

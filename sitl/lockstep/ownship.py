@@ -31,13 +31,28 @@ before the physics may step on, so the autopilot reads it at a reproducible auto
 arrival depends on wall-clock scheduling. ArduCopter's own estimate stays available through
 ``adapter.sample()``.
 
-Repeatability: SITL's sensor noise, dataflash log and the saving of the learnt hover throttle
-are off (x6-lockstep.parm), everything that changes the flight happens at fixed frames, and a MAVLink
-message is handed to SITL only while SITL waits for a frame, so SITL reads it at the next frame
-in every run. Measured on E1 (same seed, two runs each, 19:33-19:35 UTC): ViSafe, identical
-trajectories (largest ownship position difference 0.0 m); nominal, 0.0018 m (one run in a few
-still differs by millimetres: some SITL-internal wait is still wall-clock timed). Before the
-fixed-frame set-up and the two parameters: 0.013 m nominal, 0.03-0.18 m ViSafe.
+Repeatability (same binary, card and seed: the same run, bit for bit): SITL's sensor noise,
+dataflash log and the saving of the learnt hover throttle are off (x6-lockstep.parm);
+everything that changes the flight happens at fixed frames; a MAVLink message is handed to SITL
+only while SITL waits for a frame, so SITL reads it at the next frame in every run; and nothing
+else reaches SITL once the link is up (no DroneKit heartbeats or parameter requests, no
+setpoint re-sends from DroneKit's thread). What used to depend on the wall clock:
+
+* SITL at ``--speedup`` 1000: its ``wait_clock`` then reads SERIAL0 early whenever more than
+  1 KiB of its output waits in the pty (the relay a little behind), so a setpoint was parsed a
+  400 Hz loop earlier in some runs (the first run of a process, mostly: E1 nominal 0.8-5 mm
+  apart). Now ``--speedup 1`` with ``no_time_sync`` in the physics' replies;
+* the free run went on, flat out, while the adapter's wall-clock waits ran, and a boot that
+  ended past 89 s started the set-up at 120 s instead of 90 s; now the free run holds SITL at
+  SETUP_START_S;
+* a set-up command's ack not seen within 2 s (wall) stepped an extra frame; a message not in
+  SITL's input within 0.5 s was left to a later frame: now 10 s and 5 s, and counted
+  (``link_stats``: ``lockstep_ack_extra_frames``, ``lockstep_late_deliveries``);
+* a link silent for 3 s of wall time (SITL held by a slow perception step) was a lost link.
+
+Measured (this machine, 05:20-05:30 UTC, ArduCopter V4.7.0-dev of July 2025): E1 nominal 4
+runs in one process and E4 ViSafe 5 runs: identical logs and result.json (E4 72.865 m every
+time); before, E1 nominal 3 runs: 1.5 and 5.6 mm apart (one set-up at 120 s).
 """
 
 from __future__ import annotations
@@ -121,7 +136,12 @@ class LockstepOwnshipConfig:
         timeouts: the adapter's wait limits (parameter download cut to 5 s of autopilot time:
             the lockstep needs none of them, and a partial download only logs a warning).
         frame_wall_timeout_s: wall time without a SITL frame before the run faults, s.
-        sitl_speedup: SITL's ``--speedup``: only a cap (the physics sets the pace), kept high.
+        sitl_speedup: SITL's ``--speedup``. 1: the physics sets the pace (its replies carry
+            ``no_time_sync``, so SITL does not sleep to hold this speed). Above 1, SITL's
+            ``wait_clock`` reads its MAVLink port early whenever more than 1 KiB of its output
+            waits in the pty (``TIOCOUTQ``: the relay a little behind, a wall-clock matter), so
+            a setpoint can be parsed one 400 Hz loop earlier in one run than in another
+            (measured: E1 repeats 0.8-5 mm apart).
         scratch_root: parent of SITL's per-run scratch directory.
     """
 
@@ -139,7 +159,7 @@ class LockstepOwnshipConfig:
     turbulence_seed: int = 0
     timeouts: AdapterTimeouts = field(default_factory=lambda: AdapterTimeouts(params_ap_s=5.0))
     frame_wall_timeout_s: float = 10.0
-    sitl_speedup: float = 1000.0
+    sitl_speedup: float = 1.0
     scratch_root: Path | None = None
 
 
@@ -149,12 +169,23 @@ SETUP_START_S = 90.0
 """Physics time at which the lockstep part of the set-up (mode, arm, take-off) starts, s.
 
 Booting to armable, the parameter download and the stream requests (free-running, about
-45-60 s of autopilot time) must be done by then; a slower boot starts at the next multiple of
-SETUP_GRID_S instead (logged)."""
+45-60 s of autopilot time) must be done by then: the free run holds SITL at this time, however
+fast it ran meanwhile, so the lockstep part starts at the same frame in every run. A boot that
+still needs SITL after a 0.5 s hold moves the start on by SETUP_GRID_S (logged; such a run
+repeats other runs that started there, not those that started at SETUP_START_S)."""
 SETUP_GRID_S = 30.0
 """Grid of the set-up start after a slow boot, s."""
 COMMAND_STEP_S = 0.5
 """Physics time stepped after each set-up command before its ack is read, s."""
+ACK_WAIT_WALL_S = 10.0
+"""Wall time a set-up command's ack may take to arrive (SITL held) before a frame is stepped, s.
+
+The ack leaves SITL during the COMMAND_STEP_S frames; what remains is the relay and DroneKit,
+whose delay is wall-clock. Stepping a frame when the ack is merely late (the earlier 2 s on a
+loaded machine) shifts everything after it by a frame: a run that no longer repeats."""
+DELIVER_WALL_S = 5.0
+"""Wall time a MAVLink message may take to reach SITL's serial input before the physics steps
+on without it (counted in ``late_deliveries``: such a run may not repeat), s."""
 CHECK_PERIOD_S = 0.1
 """Physics time between two checks of the truth during take-off and goto, s."""
 ARM_ATTEMPTS = 30
@@ -194,8 +225,13 @@ class ArduPilotLockstepOwnship(SitlOwnshipBase):
         """The truth (12 floats, see LockstepPhysics.truth) at those milestones."""
         self.lockstep_start_s: float | None = None
         """Physics time the lockstep set-up started at, s."""
+        self.boot_done_s: float | None = None
+        """Physics time the free-running boot (link, armable, streams) was done at, s."""
         self._acks: list[tuple[int, int]] = []
         self._spt_len: int | None = None
+        self.late_deliveries = 0
+        """Messages that had not reached SITL's serial input within DELIVER_WALL_S (0 in a
+        repeatable run)."""
 
     # -- protocol
 
@@ -218,7 +254,11 @@ class ArduPilotLockstepOwnship(SitlOwnshipBase):
             assert process is not None
             netns_pid = pid if process.isolation == "netns" else None
             physics.attach(open_physics_socket(json_port(cfg.instance), netns_pid))
-            physics.start_free_run()
+            # flat out, but never past SETUP_START_S (then on in SETUP_GRID_S steps, should
+            # the link still need SITL): the lockstep part starts at a frame that does not
+            # depend on how fast the free run went against the adapter's wall-clock waits
+            physics.start_free_run(cap_frame=round(SETUP_START_S * physics.rate_hz),
+                                   extend_frames=round(SETUP_GRID_S * physics.rate_hz))
 
         process = LockstepSitlProcess(SitlConfig(
             binary=self.binary, param_files=self.param_files, home=home,
@@ -229,18 +269,24 @@ class ArduPilotLockstepOwnship(SitlOwnshipBase):
         exposed = process.exposed_sockets()
         if exposed:
             _LOG.warning("SITL sockets reachable beyond this machine: %s", exposed)
+        # no setpoint re-sends from DroneKit's thread: they would reach SITL at wall-clock frames
         self.adapter = DroneKitAdapter(process.connection_string, cfg.site,
                                        stream_hz=cfg.stream_hz, timeouts=cfg.timeouts,
-                                       process_check=self._process_check)
+                                       process_check=self._process_check,
+                                       resend_setpoints=False)
         self.adapter.connect()  # armable, parameters, streams: no effect on the flight
+        # nothing reaches SITL from now on but what _deliver hands it at a chosen frame
+        self.adapter.stop_gcs_heartbeats()
         self.adapter.resolve_origin()
         vehicle = self.adapter.vehicle
         assert vehicle is not None
         vehicle.add_message_listener("COMMAND_ACK", self._on_ack)
         self._set_encounter_streams()
         physics.stop_free_run()
+        self.boot_done_s = physics.time_s
         # lockstep from a fixed physics time on: mode, arm, take-off at fixed frames
-        start = max(SETUP_START_S, math.ceil((physics.time_s + 1.0) / SETUP_GRID_S) * SETUP_GRID_S)
+        assert physics.free_run_cap is not None
+        start = physics.free_run_cap / physics.rate_hz
         if start != SETUP_START_S:
             _LOG.warning("lockstep set-up starts at %.0f s, not %.0f s (slow boot): this run "
                          "will not repeat another bit for bit", start, SETUP_START_S)
@@ -295,8 +341,8 @@ class ArduPilotLockstepOwnship(SitlOwnshipBase):
 
         The command reaches SITL at this frame and the physics then steps a fixed time, so the
         autopilot acts at the same autopilot time in every run; the ack is then awaited in
-        wall time with SITL held (it was sent during those steps), stepping one more frame
-        only if it is still in SITL's output buffer after 2 s.
+        wall time with SITL held (it was sent during those steps), for ACK_WAIT_WALL_S before
+        one more frame is stepped (counted in ``ack_extra_frames``: the run may not repeat).
 
         Raises:
             OwnshipFault: no ack, or (unless refused_ok) not MAV_RESULT_ACCEPTED.
@@ -311,8 +357,8 @@ class ArduPilotLockstepOwnship(SitlOwnshipBase):
         self._milestone()
         self._deliver(lambda: vehicle.send_mavlink(msg), len(msg.pack(vehicle.message_factory)))
         self._step_for(COMMAND_STEP_S)
-        for _ in range(20):
-            deadline = time.monotonic() + 2.0
+        for attempt in range(20):
+            deadline = time.monotonic() + (ACK_WAIT_WALL_S if attempt == 0 else 2.0)
             while time.monotonic() < deadline:
                 for cmd, result in self._acks[seen:]:
                     if cmd == command:
@@ -324,6 +370,8 @@ class ArduPilotLockstepOwnship(SitlOwnshipBase):
                 if why:
                     raise OwnshipFault(OwnshipFaultKind.PROCESS_EXITED, why)
                 time.sleep(0.005)
+            _LOG.warning("lockstep: no ack for %s within %g s (wall): stepping one frame (this "
+                         "run may not repeat another bit for bit)", what, ACK_WAIT_WALL_S)
             self._step_for(physics.dt_s)
             self.ack_extra_frames += 1
         raise OwnshipFault(kind, f"{what}: no COMMAND_ACK" + self._recent_text())
@@ -457,30 +505,39 @@ class ArduPilotLockstepOwnship(SitlOwnshipBase):
         the next frame is answered.
         """
         physics, process = self.physics, self.process
+        on_time = True
         if physics is not None:
-            physics.wait_sitl_waiting(1.0)
+            on_time = physics.wait_sitl_waiting(DELIVER_WALL_S)
         pty = getattr(process, "_pty_fds", None)  # (master, slave) of SitlProcess's netns pty
         slave = pty[1] if pty else None
         queued_before = _tty_inq(slave) if slave is not None else 0
         send()
-        deadline = time.monotonic() + 0.5
+        deadline = time.monotonic() + DELIVER_WALL_S
         if slave is not None:
             if queued_before == 0:  # the usual case: readable = (some) bytes arrived
-                select.select([slave], [], [], 0.5)
+                select.select([slave], [], [], DELIVER_WALL_S)
             while _tty_inq(slave) < queued_before + nbytes and time.monotonic() < deadline:
                 time.sleep(0.00002)
-            return
-        vehicle = self.adapter.vehicle if self.adapter is not None else None
-        queue = getattr(getattr(vehicle, "_handler", None), "out_queue", None)
-        while queue is not None and not queue.empty() and time.monotonic() < deadline:
-            time.sleep(0.00005)
-        time.sleep(0.0005)
+            on_time = on_time and _tty_inq(slave) >= queued_before + nbytes
+        else:
+            vehicle = self.adapter.vehicle if self.adapter is not None else None
+            queue = getattr(getattr(vehicle, "_handler", None), "out_queue", None)
+            while queue is not None and not queue.empty() and time.monotonic() < deadline:
+                time.sleep(0.00005)
+            time.sleep(0.0005)
+            on_time = on_time and (queue is None or queue.empty())
+        if not on_time:
+            self.late_deliveries += 1
+            _LOG.warning("lockstep: a message did not reach SITL within %g s (wall): this run may "
+                         "not repeat another bit for bit", DELIVER_WALL_S)
 
     def _send(self, setpoint: VelocitySetpoint) -> None:
         adapter = self.adapter
         if adapter is None:
             raise OwnshipFault(OwnshipFaultKind.LINK_LOST, "the lockstep ownship is not running")
-        self._deliver(lambda: adapter.send_velocity(setpoint), self._target_len())
+        # SITL is silent while the loop holds its clock: wall-time silence is no lost link here
+        self._deliver(lambda: adapter.send_velocity(setpoint, silence_is_loss=False),
+                      self._target_len())
 
     def send_setpoint(self, setpoint: VelocitySetpoint, tick: int) -> None:
         """Send a velocity + yaw-rate setpoint; it reaches SITL before the physics steps on."""
@@ -517,6 +574,26 @@ class ArduPilotLockstepOwnship(SitlOwnshipBase):
             time_s=self._tick0 / TICK_HZ + (self.physics.time_s - self._t0),
             p_ned=np.array(s[0:3]), v_ned=np.array(s[3:6]), euler_rad=np.array(s[6:9]),
             omega_body=np.array(s[9:12]))
+
+    def link_stats(self) -> dict[str, int] | None:
+        """The link counters of SitlOwnshipBase plus the lockstep's repeatability counters.
+
+        ``lockstep_ack_extra_frames`` and ``lockstep_late_deliveries`` (0 in a run that
+        repeats), ``lockstep_setup_start_s`` (SETUP_START_S unless the boot was slow) and the
+        physics link's ``lockstep_frames_repeated`` / ``_lost`` / ``_restarts``.
+        """
+        stats = super().link_stats()
+        if stats is None:
+            return None
+        stats["lockstep_ack_extra_frames"] = self.ack_extra_frames
+        stats["lockstep_late_deliveries"] = self.late_deliveries
+        if self.lockstep_start_s is not None:
+            stats["lockstep_setup_start_s"] = round(self.lockstep_start_s)
+        if self.physics is not None:
+            p = self.physics.stats()
+            stats.update(lockstep_frames_repeated=p.repeated, lockstep_frames_lost=p.lost,
+                         lockstep_restarts=p.restarts)
+        return stats
 
     @property
     def physics_time_s(self) -> float | None:

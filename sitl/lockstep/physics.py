@@ -207,6 +207,8 @@ class LockstepPhysics:
         self._free_run: threading.Thread | None = None
         self._free_stop = threading.Event()
         self._free_error: BaseException | None = None
+        self.free_run_cap: int | None = None
+        """The frame the free run holds SITL at (None: no cap)."""
         self.tracker = FrameTracker()
         self.bad_packets = 0
         self.liftoffs = 0
@@ -407,17 +409,38 @@ class LockstepPhysics:
                         f"{self.time_s:.3f} s")
 
     # ------------------------------------------------------------------ free running
-    def start_free_run(self) -> None:
-        """Answer every frame at once in a background thread (SITL then runs flat out)."""
+    def start_free_run(self, cap_frame: int | None = None, extend_frames: int = 0,
+                       hold_wall_s: float = 0.5) -> None:
+        """Answer every frame at once in a background thread (SITL then runs flat out).
+
+        Args:
+            cap_frame: hold SITL once ``frames`` reaches this frame (None: no cap), so that
+                however fast SITL runs while the caller's wall-clock waits go on, the free run
+                ends at a frame that does not depend on them.
+            extend_frames: when SITL has been held at the cap for hold_wall_s of wall time and
+                the free run goes on (the caller still needs SITL's answers), the cap moves on
+                by this many frames (logged; 0: SITL stays held).
+            hold_wall_s: see extend_frames, s.
+        """
         if self._free_run is not None:
             return
         self._free_stop.clear()
         self._free_error = None
+        self.free_run_cap = cap_frame
 
         def loop() -> None:
             try:
                 with self._lock:
                     while not self._free_stop.is_set():
+                        cap = self.free_run_cap
+                        if cap is not None and self.frames >= cap:
+                            if self._free_stop.wait(hold_wall_s) or extend_frames <= 0:
+                                continue
+                            self.free_run_cap = cap + extend_frames
+                            _LOG.warning("lockstep: free run held at %.0f s for %g s (wall) and "
+                                         "still needed: on to %.0f s", cap / self.rate_hz,
+                                         hold_wall_s, self.free_run_cap / self.rate_hz)
+                            continue
                         self.serve_one()
             except BaseException as err:  # reported by stop_free_run / check_free_run
                 self._free_error = err

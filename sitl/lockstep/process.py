@@ -28,7 +28,8 @@ class LockstepSitlProcess(SitlProcess):
     """ArduCopter SITL flying the project's JSON physics.
 
     Args:
-        config: as for SitlProcess (``speedup`` should be high: the physics sets the pace).
+        config: as for SitlProcess (``speedup`` 1: the physics sets the pace; see
+            :class:`sitl.lockstep.ownship.LockstepOwnshipConfig`).
         on_spawn: called with the binary's pid as soon as it runs (before the ready wait).
     """
 

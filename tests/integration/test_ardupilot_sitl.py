@@ -83,6 +83,26 @@ def test_e1_style_leg_north_at_10_mps(ownship: ArduPilotOwnship) -> None:
     assert ownship.max_lag_s < 1.0
 
 
+def test_full_parameter_set_arrives_and_no_packet_is_lost(ownship: ArduPilotOwnship) -> None:
+    """Once about 600 of 1354 parameters came: ArduCopter streams its list at ~12 per second.
+
+    The adapter now asks for the missing ones by index, paced in autopilot time; the link
+    itself (SITL -> pty -> relay -> UDP) loses nothing, counted from MAVLink sequence numbers.
+    """
+    if ownship.adapter is None:  # run on its own: start and connect it
+        ownship.reset(np.array([-300.0, 0.0, -30.0]), np.array([10.0, 0.0, 0.0]), 0.0, tick=0)
+    stats = ownship.link_stats()
+    assert stats is not None
+    print(f"\nparameters {stats['params_received']} of {stats['params_expected']}; packets "
+          f"{stats['mavlink_packets_received']} received, {stats['mavlink_packets_lost']} lost, "
+          f"{stats['mavlink_packets_corrupted']} corrupted; relay dropped "
+          f"{stats.get('relay_bytes_dropped', 0)} bytes")
+    assert stats["params_expected"] > 1000
+    assert stats["params_received"] == stats["params_expected"]
+    assert stats["mavlink_packets_lost"] == 0 and stats["mavlink_packets_corrupted"] == 0
+    assert stats.get("relay_bytes_dropped", 0) == 0
+
+
 def test_sitl_is_reachable_only_from_this_machine(ownship: ArduPilotOwnship) -> None:
     proc = ownship.process
     assert proc is not None and proc.pid is not None and proc.running()

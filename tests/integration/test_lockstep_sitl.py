@@ -37,9 +37,6 @@ PARAMS = Path(os.environ["VISAFE_SITL_PARAMS"]) if os.environ.get("VISAFE_SITL_P
 P_HOVER = np.array([0.0, 0.0, -30.0])
 STEP_REFERENCE_S = {0.1: 0.9, 0.5: 2.4, 0.9: 4.6}
 STEADY_REFERENCE_MPS = 10.05
-REPEAT_TOLERANCE_M = 0.01
-"""Two runs of one card + seed stay this close (measured on E1: 0.0 m with ViSafe, 0.0 or
-0.0018 m nominal)."""
 
 
 @pytest.fixture(scope="class")
@@ -132,24 +129,36 @@ def _encounter(card_id: str, policy: str, instance: int) -> tuple[object, np.nda
     return run, run.log.as_array()
 
 
-def test_e1_nominal_repeats() -> None:
-    """Same card + seed twice: the same trajectory within REPEAT_TOLERANCE_M."""
-    from encounters.trajectory_log import COLUMNS
+@pytest.mark.parametrize(("card_id", "policy", "repeats"), [("E1", "nominal", 3),
+                                                             ("E4", "visafe", 3)])
+def test_same_card_and_seed_repeat_bit_for_bit(card_id: str, policy: str, repeats: int,
+                                                tmp_path: Path) -> None:
+    """Same binary, card and seed: the same result.json bytes and the same trajectory.
 
-    first, log1 = _encounter("E1", "nominal", 12)
-    second, log2 = _encounter("E1", "nominal", 12)
-    assert log1.shape == log2.shape
-    pos = [COLUMNS.index(c) for c in ("own_n", "own_e", "own_d")]
-    vel = [COLUMNS.index(c) for c in ("own_vn", "own_ve", "own_vd")]
-    diff = float(np.linalg.norm(log1[:, pos] - log2[:, pos], axis=1).max())
-    dv = float(np.linalg.norm(log1[:, vel] - log2[:, vel], axis=1).max())
-    r1, r2 = first.result, second.result  # type: ignore[attr-defined]
-    print(f"\nE1 nominal twice: max ownship position difference {diff:.4f} m, velocity "
-          f"{dv:.4f} m/s, separation minimum {r1.separation_min_m:.3f} / {r2.separation_min_m:.3f} m")
-    assert r1.outcome == r2.outcome
-    assert r1.separation_min_m < first.card.cbf.d_thr_m  # type: ignore[attr-defined]
-    assert diff < REPEAT_TOLERANCE_M
-    assert abs(r1.separation_min_m - r2.separation_min_m) < REPEAT_TOLERANCE_M
+    The first run of a process used to differ from the later ones (E1 nominal: 0.8-5 mm; one
+    E4 ViSafe run in about seven: 72.6 m against 72.82 m) while SITL ran at --speedup 1000.
+    """
+    from encounters.outputs import write_run_outputs
+
+    runs = [_encounter(card_id, policy, 12) for _ in range(repeats)]
+    blobs = []
+    for k, (run, _log) in enumerate(runs):
+        out = tmp_path / f"run{k}"
+        write_run_outputs(run, out)  # type: ignore[arg-type]
+        blobs.append(((out / "result.json").read_bytes(),
+                      (out / "trajectory.parquet").read_bytes()))
+        link = run.link_stats  # type: ignore[attr-defined]
+        assert link["lockstep_ack_extra_frames"] == 0 and link["lockstep_late_deliveries"] == 0
+        assert link["lockstep_setup_start_s"] == 90
+        assert link["mavlink_packets_lost"] == 0 and link.get("relay_bytes_dropped", 0) == 0
+    first, log0 = runs[0]
+    print(f"\n{card_id} {policy} x{repeats}: separation minimum "
+          f"{first.result.separation_min_m!r} m")  # type: ignore[attr-defined]
+    for (run, log), blob in zip(runs[1:], blobs[1:], strict=True):
+        assert log.shape == log0.shape
+        assert np.array_equal(log, log0, equal_nan=True)
+        assert run.result.to_json() == first.result.to_json()  # type: ignore[attr-defined]
+        assert blob == blobs[0]  # result.json and trajectory.parquet, byte for byte
 
 
 @pytest.mark.parametrize(("card_id", "instance"), [("E1", 13), ("E4", 14)])

@@ -16,7 +16,9 @@ Fault switches: ``refuse_mode``, ``refuse_arm``, ``armable_after_s`` (None: neve
 while the rest goes on), ``drop_next`` / ``corrupt_next`` (the next N packets are numbered
 but not sent / sent with a payload byte flipped: a lossy link), ``die_on_velocity`` /
 ``die_on_interval`` (the process SIGKILLs itself at the first velocity setpoint / the first
-SET_MESSAGE_INTERVAL: SITL killed after boot, before the encounter's first control step).
+SET_MESSAGE_INTERVAL: SITL killed after boot, before the encounter's first control step),
+``list_limit`` (PARAM_REQUEST_LIST streams only the first N parameters, as a slow ArduCopter
+does in the time given; PARAM_REQUEST_READ by index still answers any).
 """
 
 from __future__ import annotations
@@ -100,6 +102,7 @@ class FakeArduCopter:
         self.corrupt_next = 0
         self.die_on_velocity = False
         self.die_on_interval = False
+        self.list_limit: int | None = None
         self.origin = origin
         self.params = {f"FAKE_P{i:03d}": float(i) for i in range(n_params - 3)}
         self.params.update({"FRAME_CLASS": 2.0, "FRAME_TYPE": 1.0, "GUID_TIMEOUT": 3.0})
@@ -284,6 +287,8 @@ class FakeArduCopter:
             self.rx.param_list_requests += 1
             self._text("ArduCopter V4.7.0-dev (90700977)")
             for i, (name, value) in enumerate(self.params.items()):
+                if self.list_limit is not None and i >= self.list_limit:
+                    break
                 self._send(m.param_value_encode(name.encode(), value,
                                                 mav.MAV_PARAM_TYPE_REAL32, len(self.params), i))
         elif kind == "PARAM_REQUEST_READ":

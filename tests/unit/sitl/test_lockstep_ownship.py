@@ -77,6 +77,16 @@ def test_sitl_command_uses_the_json_backend(tmp_path: Path) -> None:
     assert "hexa" not in cmd and json_port(3) == 9032
 
 
+def test_lockstep_sitl_runs_at_speedup_1() -> None:
+    """Above 1, SITL reads its MAVLink port early when its output waits in the pty (wall clock).
+
+    The physics' replies carry no_time_sync, so speed-up 1 does not slow SITL down.
+    """
+    from sitl.lockstep import LockstepOwnshipConfig
+
+    assert LockstepOwnshipConfig(site=NARDO).sitl_speedup == 1.0
+
+
 def _udp_ports(table: Path) -> set[tuple[str, int]]:
     out = set()
     for line in table.read_text().splitlines()[1:]:

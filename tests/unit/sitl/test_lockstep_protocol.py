@@ -360,3 +360,51 @@ def test_run_until_reaches_the_tick(link: tuple[LockstepPhysics, SitlJsonTestDou
     finally:
         stop.set()
         thread.join(timeout=2.0)
+
+
+def test_reply_tells_sitl_not_to_pace_itself() -> None:
+    """``no_time_sync``: SITL runs at --speedup 1 without sleeping (see LockstepOwnshipConfig).
+
+    SITL's parser finds ``no_time_sync`` with strstr and reads the value after ``":``.
+    """
+    text = build_physics_reply(_sample()).decode("ascii")
+    at = text.index("no_time_sync") + len("no_time_sync") + 2
+    assert text[at - 2:at] == '":' and int(re.match(r"\d+", text[at:]).group()) == 1  # type: ignore[union-attr]
+    assert sitl_parse_sensors(text.strip()) is not None  # the other fields still parse
+
+
+def test_free_run_holds_sitl_at_the_cap_then_moves_on(
+        link: tuple[LockstepPhysics, SitlJsonTestDouble]) -> None:
+    """The free run ends at the same frame however fast SITL ran against the caller's waits."""
+    import time
+
+    physics, double = link
+    stop = threading.Event()
+
+    def sitl() -> None:  # a free-running SITL: re-sends its frame while no reply comes
+        while not stop.is_set():
+            double.send_frame([1000] * 6)
+            while not double.receive(0.02) and not stop.is_set():
+                double.send_frame([1000] * 6)
+
+    thread = threading.Thread(target=sitl, daemon=True)
+    thread.start()
+    try:
+        physics.start_free_run(cap_frame=400, extend_frames=400, hold_wall_s=0.6)
+        deadline = time.monotonic() + 5.0
+        while physics.frames < 400:
+            assert time.monotonic() < deadline
+            time.sleep(0.005)
+        time.sleep(0.3)
+        assert physics.frames == 400  # held there, SITL's re-sends not answered
+        deadline = time.monotonic() + 5.0
+        while physics.frames < 800:  # still running after the hold: on to the next step
+            assert time.monotonic() < deadline
+            time.sleep(0.005)
+        time.sleep(0.1)
+        physics.stop_free_run()
+        assert physics.frames == 800 and physics.free_run_cap == 800
+        assert physics.stats().repeated > 0 and physics.stats().lost == 0
+    finally:
+        stop.set()
+        thread.join(timeout=2.0)

@@ -139,9 +139,10 @@ def test_link_counters_from_sequence_numbers() -> None:
     c.count(_msg(8, src=(1, 154)))
     c.count(_msg(8, src=(1, 154)))  # the same packet twice
     c.count(mavlink.MAVLink_bad_data(bytearray(b"\xfd\x09"), "invalid MAVLink CRC"))
+    c.count(mavlink.MAVLink_bad_data(bytearray(b"Init Gyro*"), "Bad prefix"))  # boot text
     assert c.as_dict() == {"mavlink_packets_received": 8, "mavlink_packets_lost": 3,
                            "mavlink_packets_corrupted": 1, "mavlink_packets_duplicated": 1,
-                           "mavlink_sources": 2}
+                           "mavlink_noise_runs": 1, "mavlink_sources": 2}
 
 
 def _free_udp_port() -> int:
@@ -183,3 +184,25 @@ def _site():
     from aircraft.geodesy import Site
 
     return Site("Nardo test", 40.5834, -79.8998, 300.0)
+
+
+def test_parameters_missing_from_the_list_are_fetched_by_index_in_autopilot_time() -> None:
+    """ArduCopter streams its list at ~12 parameters per autopilot second: the adapter asks.
+
+    Once, the adapter asked for 10 missing parameters per 0.3 s of wall time after a 0.5 s
+    stall, so at speed-up 10 a 20 s download got about 600 of ArduCopter's 1349.
+    """
+    port = _free_udp_port()
+    fake = FakeArduCopter(port, speedup=10.0, armable_after_s=1.0, n_params=600)
+    fake.list_limit = 25  # the list stops there; the rest only by index
+    fake.start()
+    adapter = DroneKitAdapter(f"udpin:127.0.0.1:{port}", _site(), timeouts=AdapterTimeouts(
+        heartbeat_wall_s=5.0, params_ap_s=20.0, armable_ap_s=20.0, command_ack_wall_s=1.0,
+        wall_slack_s=5.0))
+    try:
+        adapter.connect()
+        assert adapter.params_count == adapter.params_expected == 600
+        assert adapter.link_stats()["params_received"] == 600
+    finally:
+        adapter.close()
+        fake.stop()
