@@ -366,13 +366,38 @@ class LockstepPhysics:
 
         From then until the next frame is answered SITL reads nothing (its serial ports are
         polled in the main loop, between frames), so bytes put on its serial port now are read
-        at the start of the next frame in every run. Returns False on a timeout.
+        at the start of the next frame in every run. A queued re-send of the frame already
+        answered (SITL re-sends after 1 s of wall time without a reply: a slow loop) does not
+        count: SITL may still be running its loop after that reply, reading its serial ports,
+        so the re-send is consumed (counted as repeated) and the wait goes on for the next
+        frame. Returns False on a timeout.
         """
         sock = self._sock
         if sock is None:
             return False
-        ready, _, _ = select.select([sock], [], [], timeout_s)
-        return bool(ready)
+        deadline = time.monotonic() + timeout_s
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0.0:
+                return False
+            ready, _, _ = select.select([sock], [], [], left)
+            if not ready:
+                return False
+            try:
+                data = sock.recv(512, socket.MSG_PEEK)
+            except (BlockingIOError, TimeoutError, InterruptedError):
+                continue
+            except OSError:
+                return False
+            try:
+                count = parse_servo_packet(data).frame_count
+            except LockstepProtocolError:
+                return True  # serve_one counts and drops it
+            if self.tracker.last_count is None or count != self.tracker.last_count:
+                return True
+            with contextlib.suppress(BlockingIOError, TimeoutError, InterruptedError):
+                sock.recv(512)  # the re-send of a frame already answered
+                self.tracker.repeated += 1
 
     def run_until(self, t_s: float, wall_timeout_s: float = 10.0,
                   alive: Callable[[], str | None] | None = None) -> None:

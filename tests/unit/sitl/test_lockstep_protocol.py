@@ -408,3 +408,17 @@ def test_free_run_holds_sitl_at_the_cap_then_moves_on(
     finally:
         stop.set()
         thread.join(timeout=2.0)
+
+
+def test_a_resent_frame_does_not_count_as_sitl_waiting(
+        link: tuple[LockstepPhysics, SitlJsonTestDouble]) -> None:
+    """SITL re-sends a frame after 1 s without a reply; that copy may still be queued when
+    SITL, answered, runs its loop (reading its serial ports): it is no sign SITL waits."""
+    physics, double = link
+    assert _exchange(physics, double, [1000] * 6, 5) == 5
+    double.send_frame([1000] * 6, frame_count=double.frame_counter - 1)  # the late copy
+    assert not physics.wait_sitl_waiting(0.3)  # consumed; no new frame came
+    assert physics.stats().repeated == 1
+    double.send_frame([1000] * 6)  # SITL now waits on the next frame
+    assert physics.wait_sitl_waiting(1.0)
+    assert physics.serve_one() and physics.frames == 6
