@@ -45,6 +45,7 @@ import dataclasses
 import fnmatch
 import hashlib
 import importlib
+import json
 import os
 import signal
 import sys
@@ -58,16 +59,26 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
-from encounters.cards import HORIZONS, WEATHERS, Card, builtin_card_ids, load_card
+from encounters.cards import (
+    HORIZONS,
+    WEATHERS,
+    Card,
+    builtin_card_ids,
+    load_card,
+    parse_override,
+    perception_override,
+)
 from encounters.errors import VisafeSimError
 from encounters.results import EncounterResult
-from encounters.store import BatchLock, ResultStore, StoreError, TaskInfo, TaskKey
+from encounters.store import STORE_FILE, BatchLock, ResultStore, StoreError, TaskInfo, TaskKey
 
 ENGINES = ("local", "ray")
 POLICIES = ("nominal", "visafe")
 DEFAULT_RUN_FUNCTION = "encounters.simulation:run_encounter"
 RAY_TASK_RETRIES = 1
 LOGS_DIR = "logs"
+MAX_RUNS = 1_000_000
+"""Most runs per scenario and policy of one batch (a card's ``runs`` has the same bound)."""
 
 
 class RunFunction(Protocol):
@@ -109,6 +120,23 @@ class BatchSpec:
     overrides: tuple[str, ...] = ()
     keep_logs: int = 1
     share_nominal: bool = True
+
+    def __post_init__(self) -> None:
+        """Refuse a spec that no batch can fly, before any card is loaded or anything written.
+
+        ``runs``: 1 .. :data:`MAX_RUNS` (a card's own ``runs`` has the same bound); ``seed``:
+        0 .. 2**63 - 1 (what the store holds); ``keep_logs``: >= 0.
+        """
+        from encounters.seeding import check_seed
+
+        if self.runs is not None and (isinstance(self.runs, bool) or not isinstance(self.runs, int)
+                                      or not 1 <= self.runs <= MAX_RUNS):
+            raise VisafeSimError(f"--runs {self.runs}: allowed 1 .. {MAX_RUNS}")
+        if self.seed is not None:
+            check_seed(self.seed)
+        if isinstance(self.keep_logs, bool) or not isinstance(self.keep_logs, int) \
+                or self.keep_logs < 0:
+            raise VisafeSimError(f"--keep-logs {self.keep_logs}: must be >= 0")
 
 
 @dataclass(frozen=True)
@@ -254,13 +282,17 @@ def load_scenarios(spec: BatchSpec) -> list[Card]:
     """Load the cards of a batch, one per (card, weather), overridden and validated."""
     cards: list[Card] = []
     seen: dict[tuple[str, str], str] = {}
+    if spec.weathers:
+        for text in spec.overrides:
+            if parse_override(text)[0][:2] in (["environment", "weather"], ["environment"]):
+                raise VisafeSimError(f"--set {text} and --weathers both set the weather; give "
+                                     "one of them")
     for ref in expand_card_refs(spec.cards):
-        extra = list(spec.overrides)
-        if spec.perception:
-            extra.append(f"perception.mode={spec.perception}")
+        extra = perception_override(list(spec.overrides), spec.perception)
         base = load_card(ref, extra)
         for weather in spec.weathers or (base.environment.weather,):
-            card = load_card(ref, [*extra, f"environment.weather={weather}"])
+            card = load_card(ref, [*extra, f"environment.weather={weather}"]) if spec.weathers \
+                else base
             ident = (card.id, weather)
             if ident in seen:
                 raise VisafeSimError(f"two cards have the id {card.id!r} ({seen[ident]} and "
@@ -433,8 +465,13 @@ class _Recorder:
         self.flights = 0
 
     def log_path(self, key: TaskKey) -> str:
-        return f"{LOGS_DIR}/{key.scenario}__{key.weather}__{key.policy}__r{key.run_index}" \
-               f"__s{key.seed}.parquet"
+        """The kept log's path relative to the batch directory (card ids are names, not paths)."""
+        rel = f"{LOGS_DIR}/{key.scenario}__{key.weather}__{key.policy}__r{key.run_index}" \
+              f"__s{key.seed}.parquet"
+        if Path(rel).parent != Path(LOGS_DIR) or Path(rel).is_absolute():
+            raise VisafeSimError(f"card id {key.scenario!r} would put its log outside "
+                                 f"{self.out_dir / LOGS_DIR}")
+        return rel
 
     def __call__(self, outcome: TaskOutcome) -> None:
         task = self.tasks[outcome.key]
@@ -668,11 +705,15 @@ def run_batch(spec: BatchSpec, out_dir: Path, *, workers: int = 2, engine: str =
     tasks = build_tasks(spec)
     if not tasks:
         raise VisafeSimError("the batch has no runs")
+    manifest = manifest_of(spec, tasks)
+    if resume and ResultStore.exists_in(out_dir):
+        stored = _stored_manifest(out_dir)
+        if stored is not None:  # refuse another batch before taking its lock
+            check_resume(stored, manifest, out_dir)
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise VisafeSimError(f"--out {out_dir}: cannot create it: {exc}") from None
-    manifest = manifest_of(spec, tasks)
     start = time.perf_counter()
     with BatchLock(out_dir), ResultStore.in_dir(out_dir) as store:
         stored = store.manifest()
@@ -705,6 +746,28 @@ def run_batch(spec: BatchSpec, out_dir: Path, *, workers: int = 2, engine: str =
                         record.ok, record.errors, time.perf_counter() - start,
                         tuple(record.error_samples), record.last_s - record.first_s,
                         record.flights)
+
+
+def _stored_manifest(out_dir: Path) -> dict[str, Any] | None:
+    """The manifest of the batch stored in ``out_dir``, read without writing anything.
+
+    None when there is none or it cannot be read (the store's own opening then says why).
+    Opened ``immutable`` (no lock, no ``-wal``/``-shm`` sidecar files); the driver checks the
+    manifest again under the batch lock.
+    """
+    import sqlite3
+    import urllib.parse
+
+    path = (out_dir / STORE_FILE).resolve()
+    try:
+        db = sqlite3.connect(f"file:{urllib.parse.quote(str(path))}?mode=ro&immutable=1", uri=True)
+        try:
+            row = db.execute("SELECT value FROM meta WHERE key = 'manifest'").fetchone()
+        finally:
+            db.close()
+        return None if row is None else json.loads(row[0])
+    except (sqlite3.Error, ValueError, OSError):
+        return None
 
 
 def check_shared_nominal(store: ResultStore, tasks: Sequence[Task]) -> list[str]:
@@ -784,12 +847,6 @@ def spec_from_args(args: argparse.Namespace) -> BatchSpec:
             raise StoreError(f"--out {args.out}: the store has no batch manifest")
         spec = spec_from_manifest(stored)
         return dataclasses.replace(spec, runs=args.runs if args.runs is not None else spec.runs)
-    if args.runs is not None and args.runs < 1:
-        raise VisafeSimError(f"--runs {args.runs}: must be >= 1")
-    if args.seed is not None and args.seed < 0:
-        raise VisafeSimError(f"--seed {args.seed}: must be >= 0")
-    if args.keep_logs < 0:
-        raise VisafeSimError(f"--keep-logs {args.keep_logs}: must be >= 0")
     return BatchSpec(
         cards=tuple(args.cards), runs=args.runs, seed=args.seed,
         weathers=parse_weathers(args.weathers), policies=parse_policies(args.policies),

@@ -2,9 +2,27 @@
 
 Configuration merges three layers: the defaults of the dataclasses below, then the card's
 TOML, then ``--set key=value`` overrides (values parsed as TOML literals). Every key is
-checked: unknown keys, wrong types, NaN, out-of-range values and rates that do not divide the
-600 Hz tick raise :class:`~encounters.errors.CardError` naming the file, the key and what is
-allowed.
+checked: unknown keys, wrong types, NaN and infinities, out-of-range values and rates that do
+not divide the 600 Hz tick raise :class:`~encounters.errors.CardError` naming the file, the key
+and what is allowed.
+
+What a card must be (each refused with one line otherwise):
+
+- a regular file of at most 1 MiB of UTF-8 TOML (a leading byte-order mark is accepted) that
+  names its ``id``; every other key has a default;
+- ``id``: a name, not a path: :data:`CARD_ID_RULE` (it names output folders and log files);
+- ``seed``: 0 .. 2**63 - 1 (:data:`SEED_MAX`, what the results store holds);
+- rates: divisors of 600 Hz; ``physics_hz`` at least 60 Hz (the airframes' slowest step) and
+  no other rate above it (nothing is sampled faster than the physics produces states);
+- ``perception.max_range_m`` and ``thresholds.encounter_window_m``: leave them out for the
+  intruder's reliable detection range d_max = 163.2 l; a given value must be above 0;
+- a "below the horizon" intruder must start at least :data:`MIN_ALTITUDE_M` above the site;
+- ``[randomise]``: every distribution needs finite ``low`` and ``high`` that lie inside the
+  allowed range of the key it draws (a normal is clipped to them; its ``mean`` must lie
+  between them; a uniform takes no ``mean`` or ``std``), and the cross-key rules above must
+  hold over the whole ``[low, high]`` box, so that every drawn card is a valid card. Each drawn
+  card is checked again (:func:`check_drawn`);
+- ``--set key=value``: one line, one value (no tables), each key at most once.
 
 Units are SI; angles in cards are degrees (``*_deg``) and become radians inside the loop.
 """
@@ -12,7 +30,9 @@ Units are SI; angles in cards are degrees (``*_deg``) and become radians inside 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
+import re
 import tomllib
 import types
 import typing
@@ -25,6 +45,16 @@ from typing import Any
 from encounters.errors import CardError
 
 TICK_HZ = 600
+SEED_MAX = 2**63 - 1
+"""Largest card seed and run index: the results store keeps them as signed 64-bit integers."""
+MIN_PHYSICS_HZ = 60
+"""Slowest physics rate the airframes fly (their 60 Hz guidance step), Hz."""
+MIN_ALTITUDE_M = 5.0
+"""Lowest starting height above the site origin of either aircraft, m."""
+CARD_FILE_MAX_BYTES = 1 << 20
+CARD_ID_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,63}")
+CARD_ID_RULE = ("1-64 characters: ASCII letters, digits, '.', '_' or '-', starting with a "
+                "letter or digit")
 
 GEOMETRIES = ("head-on", "overtake", "crossing")
 HORIZONS = ("above", "below")
@@ -48,10 +78,17 @@ WEATHERS = (
 )
 
 
+_D_MAX_HINT = "leave the key out for the intruder's reliable detection range d_max = 163.2 l"
+
+
 def _f(default: float, lo: float | None = None, hi: float | None = None, *,
-       lo_open: bool = False, doc: str = "") -> Any:
-    """A float field with an allowed range [lo, hi] (lo exclusive when lo_open)."""
-    return field(default=default, metadata={"lo": lo, "hi": hi, "lo_open": lo_open, "doc": doc})
+       lo_open: bool = False, doc: str = "", hint: str = "") -> Any:
+    """A float field with an allowed range [lo, hi] (lo exclusive when lo_open).
+
+    ``hint`` is added to the message when a value is out of range.
+    """
+    return field(default=default, metadata={"lo": lo, "hi": hi, "lo_open": lo_open, "doc": doc,
+                                            "hint": hint})
 
 
 def _choice(default: str, choices: tuple[str, ...], doc: str = "") -> Any:
@@ -137,7 +174,9 @@ class PerceptionCard:
 
     mode: str = _choice("truth", PERCEPTION_MODES)
     cameras: tuple[int, ...] = field(default=(2, 3), metadata={"lo": 0, "hi": 5})
-    max_range_m: float = _f(0.0, 0.0, 20000.0, doc="truth mode's range; 0 = d_max = 163.2 l")
+    # the default 0 stands for d_max = 163.2 l; a value written in a card must be a range
+    max_range_m: float = _f(0.0, 0.0, 20000.0, lo_open=True, hint=_D_MAX_HINT,
+                            doc="truth mode's range, m")
     camera_pitch_deg: float = _f(25.0, -90.0, 90.0, doc="rig tilt up from the body x axis")
     # rendered mode: false (default) renders and detects only the cameras that may see an
     # intruder, drawing the others' false alarms from the calibrated surrogate (see
@@ -190,7 +229,9 @@ class ThresholdsCard:
 
     nmac_horizontal_m: float = _f(30.0, 0.0, 1000.0, lo_open=True)
     nmac_vertical_m: float = _f(30.0, 0.0, 1000.0, lo_open=True)
-    encounter_window_m: float = _f(0.0, 0.0, 5000.0)
+    # the default 0 stands for d_max = 163.2 l; a value written in a card must be a radius
+    encounter_window_m: float = _f(0.0, 0.0, 5000.0, lo_open=True, hint=_D_MAX_HINT,
+                                   doc="HROC window radius, m")
     run_after_cpa_s: float = _f(10.0, 0.0, 600.0, doc="simulated time after the nominal CPA")
 
 
@@ -199,7 +240,10 @@ class Distribution:
     """One randomised card value.
 
     Uniform on [low, high], or normal(mean, std) clipped to [low, high] (clipping keeps every
-    drawn run inside the card's stated envelope).
+    drawn run inside the card's stated envelope). A card must give finite ``low`` and ``high``
+    inside the allowed range of the key drawn (the defaults here only mark them as unset); a
+    normal also needs ``mean`` (inside [low, high]) and ``std``, a uniform takes neither.
+    Units are those of the key drawn.
     """
 
     distribution: str = _choice("uniform", DISTRIBUTIONS)
@@ -227,10 +271,10 @@ class ExpectCard:
 class Card:
     """A whole encounter card. ``source`` is the file it came from (for error messages)."""
 
-    id: str = "custom"
+    id: str = field(default="custom", metadata={"pattern": CARD_ID_PATTERN, "rule": CARD_ID_RULE})
     title: str = ""
     description: str = ""
-    seed: int = field(default=0, metadata={"lo": 0})
+    seed: int = field(default=0, metadata={"lo": 0, "hi": SEED_MAX})
     runs: int = field(default=1, metadata={"lo": 1, "hi": 1_000_000})
     site: SiteCard = field(default_factory=SiteCard)
     ownship: OwnshipCard = field(default_factory=OwnshipCard)
@@ -260,6 +304,19 @@ def _type_name(tp: Any) -> str:
     )
 
 
+def _range_text(meta: Mapping[str, Any]) -> str:
+    """The allowed range of a number field as text, e.g. ``(0, 30]``."""
+    lo, hi = meta.get("lo"), meta.get("hi")
+    if lo is None and hi is None:
+        return "any finite number"
+    def text(bound: float | int) -> str:
+        return str(bound) if isinstance(bound, int) else f"{bound:g}"
+
+    lo_txt = "-inf" if lo is None else text(lo)
+    hi_txt = "inf" if hi is None else text(hi)
+    return f"{'(' if meta.get('lo_open', False) else '['}{lo_txt}, {hi_txt}{')' if hi is None else ']'}"
+
+
 def _check_number(value: Any, meta: Mapping[str, Any], source: str, key: str,
                   integer: bool) -> float | int:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
@@ -267,19 +324,25 @@ def _check_number(value: Any, meta: Mapping[str, Any], source: str, key: str,
                                      f"got {type(value).__name__} {value!r}")
     if integer and not isinstance(value, int):
         raise CardError(source, key, f"expected an integer, got {value!r}")
+    allowed = _range_text(meta)
     if isinstance(value, float) and math.isnan(value):
-        raise CardError(source, key, "NaN is not allowed")
+        raise CardError(source, key, f"NaN is not allowed; allowed {allowed}")
+    if isinstance(value, float) and math.isinf(value):
+        raise CardError(source, key, f"infinite values are not allowed; allowed {allowed}")
     lo, hi = meta.get("lo"), meta.get("hi")
     lo_open = meta.get("lo_open", False)
     lo_bad = lo is not None and (value <= lo if lo_open else value < lo)
     if lo_bad or (hi is not None and value > hi):
-        lo_txt = "-inf" if lo is None else f"{lo:g}"
-        hi_txt = "inf" if hi is None else f"{hi:g}"
-        bracket = "(" if lo_open else "["
-        raise CardError(source, key, f"{value!r} is out of range; allowed {bracket}{lo_txt}, {hi_txt}]")
-    if not integer and math.isinf(value) and key.split(".")[-1] not in ("low", "high"):
-        raise CardError(source, key, "infinite values are not allowed")
-    return float(value) if not integer else int(value)
+        shown = repr(value) if len(repr(value)) <= 40 else f"{repr(value)[:20]}... ({len(str(value))} digits)"
+        hint = f"; {meta['hint']}" if meta.get("hint") else ""
+        raise CardError(source, key, f"{shown} is out of range; allowed {allowed}{hint}")
+    if integer:
+        return int(value)
+    try:
+        return float(value)
+    except OverflowError:
+        raise CardError(source, key, f"{len(str(value))}-digit integer is too large; "
+                                     f"allowed {allowed}") from None
 
 
 def _field_type(cls: type, f: dataclasses.Field) -> Any:
@@ -329,6 +392,9 @@ def _convert(tp: Any, meta: Mapping[str, Any], value: Any, source: str, key: str
         choices = meta.get("choices")
         if choices and value not in choices:
             raise CardError(source, key, f"{value!r} is not allowed; allowed: {', '.join(choices)}")
+        pattern = meta.get("pattern")
+        if pattern is not None and not pattern.fullmatch(value):
+            raise CardError(source, key, f"{value!r} is not allowed; allowed: {meta['rule']}")
         return value
     if tp is bool:
         if not isinstance(value, bool):
@@ -337,58 +403,143 @@ def _convert(tp: Any, meta: Mapping[str, Any], value: Any, source: str, key: str
     if tp in (int, float):
         number = _check_number(value, meta, source, key, tp is int)
         if meta.get("rate") and TICK_HZ % number:
-            divisors = [d for d in range(1, TICK_HZ + 1) if TICK_HZ % d == 0]
             raise CardError(source, key, f"{number} Hz does not divide the {TICK_HZ} Hz tick; "
-                                         f"allowed: {', '.join(map(str, divisors))}")
+                                         f"allowed: {', '.join(map(str, _divisors()))}")
         return number
     raise CardError(source, key, f"unsupported value {value!r}")  # pragma: no cover
 
 
-def _float_field_paths() -> set[str]:
-    paths = set()
+def _divisors(at_least: int = 1, at_most: int = TICK_HZ) -> list[int]:
+    return [d for d in range(at_least, at_most + 1) if TICK_HZ % d == 0]
+
+
+NOT_RANDOMISABLE = {
+    "rates.perception_latency_s": "it must be a whole number of ticks, which a draw is not",
+}
+
+
+@functools.cache
+def _float_fields() -> dict[str, Mapping[str, Any]]:
+    """Every ``section.key`` number of a card that ``[randomise]`` may draw, with its metadata."""
+    paths = {}
     for section in dataclasses.fields(Card):
         tp = typing.get_type_hints(Card)[section.name]
         if dataclasses.is_dataclass(tp) and section.name != "expect":
             for f in dataclasses.fields(tp):
                 if typing.get_type_hints(tp)[f.name] is float:
-                    paths.add(f"{section.name}.{f.name}")
+                    paths[f"{section.name}.{f.name}"] = f.metadata
     return paths
 
 
 def _convert_randomise(value: Any, source: str) -> tuple[tuple[str, Distribution], ...]:
     if not isinstance(value, Mapping):
         raise CardError(source, "randomise", "expected a table of field = { distribution, ... }")
-    allowed = _float_field_paths()
+    allowed = {p: m for p, m in _float_fields().items() if p not in NOT_RANDOMISABLE}
     out = []
     for path in sorted(value):
         key = f"randomise.{path}"
+        if path in NOT_RANDOMISABLE:
+            raise CardError(source, key, f"cannot be randomised: {NOT_RANDOMISABLE[path]}")
         if path not in allowed:
             raise CardError(source, key, "not a randomisable number; allowed: "
                                          + ", ".join(sorted(allowed)))
-        dist = _build(Distribution, value[path], source, key)
+        raw = value[path]
+        dist = _build(Distribution, raw, source, key)
+        meta = allowed[path]
+        span = _range_text(meta)
+        for end in ("low", "high"):
+            if end not in raw:
+                raise CardError(source, f"{key}.{end}",
+                                f"missing; a {dist.distribution} distribution needs finite low and "
+                                f"high inside {path}'s allowed range {span}")
+            try:
+                _check_number(getattr(dist, end), meta, source, path, False)
+            except CardError:
+                raise CardError(source, f"{key}.{end}",
+                                f"{getattr(dist, end)!r} would draw {path} outside its allowed "
+                                f"range; [low, high] must lie inside {span}") from None
         if dist.low > dist.high:
             raise CardError(source, key, f"low {dist.low} is above high {dist.high}")
-        if dist.distribution == "uniform" and not (math.isfinite(dist.low) and math.isfinite(dist.high)):
-            raise CardError(source, key, "a uniform distribution needs finite low and high")
+        if dist.distribution == "uniform":
+            extra = sorted(set(raw) & {"mean", "std"})
+            if extra:
+                raise CardError(source, f"{key}.{extra[0]}",
+                                "a uniform distribution takes only low and high")
+        else:
+            for name in ("mean", "std"):
+                if name not in raw:
+                    raise CardError(source, f"{key}.{name}", "missing; a normal distribution "
+                                    "needs mean and std (and is clipped to [low, high])")
+            if not dist.low <= dist.mean <= dist.high:
+                raise CardError(source, f"{key}.mean", f"{dist.mean!r} is outside [low, high] = "
+                                f"[{dist.low:g}, {dist.high:g}]")
         out.append((path, dist))
     return tuple(out)
 
 
+def _span(card: Card, path: str) -> tuple[float, float, str]:
+    """(least, greatest, key) of a number over every run of the card: its [low, high] if drawn."""
+    for drawn, dist in card.randomise:
+        if drawn == path:
+            return dist.low, dist.high, f"randomise.{path}"
+    section, name = path.split(".")
+    value = getattr(getattr(card, section), name)
+    return value, value, path
+
+
+def _said(span: tuple[float, float, str]) -> str:
+    lo, hi, key = span
+    return f"{key} {lo:g}" if lo == hi and not key.startswith("randomise.") else \
+        f"{key} [{lo:g}, {hi:g}]"
+
+
 def _check_consistency(card: Card) -> Card:
+    """The rules between keys, over the whole ``[low, high]`` box of the randomised ones."""
     src = card.source
     latency_ticks = card.rates.perception_latency_s * TICK_HZ
     if abs(latency_ticks - round(latency_ticks)) > 1e-9:
         raise CardError(src, "rates.perception_latency_s",
                         f"{card.rates.perception_latency_s} s is not a whole number of 1/{TICK_HZ} s ticks")
-    if card.controller.v_min_mps >= card.controller.v_max_mps:
-        raise CardError(src, "controller.v_min_mps", "must be below controller.v_max_mps")
-    if card.ownship.speed_mps > card.controller.v_max_mps:
-        raise CardError(src, "ownship.speed_mps",
-                        f"{card.ownship.speed_mps} exceeds controller.v_max_mps {card.controller.v_max_mps}")
-    if card.intruder.platform == "multirotor" and card.intruder.speed_mps > 18.0:
-        raise CardError(src, "intruder.speed_mps", "the multirotor flies at most 18 m/s; allowed (0, 18]")
-    if card.intruder.platform == "vtol" and not 18.0 <= card.intruder.speed_mps <= 30.0:
-        raise CardError(src, "intruder.speed_mps", "the VTOL cruises at 18-30 m/s; allowed [18, 30]")
+    physics = card.rates.physics_hz
+    if physics < MIN_PHYSICS_HZ:
+        raise CardError(src, "rates.physics_hz",
+                        f"{physics} Hz is below the airframes' slowest step of {MIN_PHYSICS_HZ} Hz; "
+                        f"allowed: {', '.join(map(str, _divisors(MIN_PHYSICS_HZ)))}")
+    for name in ("control_hz", "fusion_hz", "perception_hz"):
+        rate = getattr(card.rates, name)
+        if rate > physics:
+            raise CardError(src, f"rates.{name}",
+                            f"{rate} Hz is above rates.physics_hz {physics} Hz (nothing runs faster "
+                            f"than the physics); allowed: {', '.join(map(str, _divisors(1, physics)))}")
+    v_min = _span(card, "controller.v_min_mps")
+    v_max = _span(card, "controller.v_max_mps")
+    if v_min[1] >= v_max[0]:
+        key = v_min[2] if v_min[2].startswith("randomise.") or not v_max[2].startswith("randomise.") \
+            else v_max[2]
+        raise CardError(src, key, f"controller.v_min_mps must be below controller.v_max_mps: "
+                                  f"{_said(v_min)}, {_said(v_max)}")
+    speed = _span(card, "ownship.speed_mps")
+    if speed[1] > v_max[0]:
+        key = speed[2] if speed[2].startswith("randomise.") or not v_max[2].startswith("randomise.") \
+            else v_max[2]
+        raise CardError(src, key, f"ownship.speed_mps exceeds controller.v_max_mps: "
+                                  f"{_said(speed)}, {_said(v_max)}")
+    lo, hi, key = _span(card, "intruder.speed_mps")
+    drawn = f"draws [{lo:g}, {hi:g}]; " if key.startswith("randomise.") else ""
+    if card.intruder.platform == "multirotor" and hi > 18.0:
+        raise CardError(src, key, f"{drawn}the multirotor flies at most 18 m/s; allowed (0, 18]")
+    if card.intruder.platform == "vtol" and not (18.0 <= lo and hi <= 30.0):
+        raise CardError(src, key, f"{drawn}the VTOL cruises at 18-30 m/s; allowed [18, 30]")
+    if card.intruder.horizon == "below":
+        altitude = _span(card, "ownship.altitude_m")
+        offset = _span(card, "intruder.vertical_offset_m")
+        if altitude[0] - offset[1] < MIN_ALTITUDE_M:
+            key = altitude[2] if altitude[2].startswith("randomise.") and \
+                not offset[2].startswith("randomise.") else offset[2]
+            raise CardError(src, key, f"an intruder below the horizon would start "
+                                      f"{altitude[0] - offset[1]:g} m above the site "
+                                      f"({_said(altitude)} minus {_said(offset)}); allowed: at "
+                                      f"least {MIN_ALTITUDE_M:g} m")
     for cam in card.perception.cameras:
         if not 0 <= cam <= 5:
             raise CardError(src, "perception.cameras", f"camera {cam} does not exist; allowed 0-5")
@@ -396,13 +547,42 @@ def _check_consistency(card: Card) -> Card:
 
 
 def card_from_mapping(data: Mapping[str, Any], source: str) -> Card:
-    """Build and validate a card from a parsed TOML mapping."""
+    """Build and validate a card from a parsed TOML mapping (a card file must name its ``id``)."""
     card = _build(Card, data, source, "")
-    return _check_consistency(dataclasses.replace(card, source=source))
+    card = _check_consistency(dataclasses.replace(card, source=source))
+    if "id" not in data:
+        raise CardError(source, "id", f"missing; a card must name its id ({CARD_ID_RULE}); "
+                                      "every other key has a default")
+    return card
+
+
+def check_drawn(card: Card, drawn: Card) -> Card:
+    """Validate a randomised card like a written one; returns ``drawn``.
+
+    ``card`` is the card before the draw (its ``[randomise]`` names the drawn keys). Cards
+    loaded from files cannot fail here (their ``[low, high]`` boxes were checked when loaded);
+    cards built in code can.
+    """
+    fields = _float_fields()
+    for path, _ in card.randomise:
+        section, name = path.split(".")
+        value = getattr(getattr(drawn, section), name)
+        try:
+            _check_number(value, fields[path], card.source, path, False)
+        except CardError as exc:
+            raise CardError(card.source, f"randomise.{path}", f"drew {value!r}: {exc.problem}") from None
+    return _check_consistency(drawn)
 
 
 def parse_override(text: str, source: str = "--set") -> tuple[list[str], Any]:
-    """Parse ``key.path=value``; the value is a TOML literal (a bare word is taken as a string)."""
+    """Parse ``key.path=value``; the value is a TOML literal (a bare word is taken as a string).
+
+    One override is one line and one value: control characters (a newline, which TOML would
+    read as a second statement) and tables (which would replace a whole section) are refused.
+    """
+    if any(not ch.isprintable() for ch in text):
+        raise CardError(source, repr(text), "must be one line: newlines and other control "
+                                            "characters are not allowed")
     if "=" not in text:
         raise CardError(source, text, "expected key=value, e.g. intruder.speed_mps=12.5")
     key, raw = text.split("=", 1)
@@ -410,22 +590,44 @@ def parse_override(text: str, source: str = "--set") -> tuple[list[str], Any]:
     if not key or any(not part for part in key.split(".")):
         raise CardError(source, text, "expected a dotted key such as cbf.d_thr_m")
     try:
-        value = tomllib.loads(f"v = {raw.strip()}")["v"]
+        doc = tomllib.loads(f"v = {raw.strip()}")
+        if set(doc) != {"v"}:
+            raise tomllib.TOMLDecodeError("more than one value")
+        value = doc["v"]
     except tomllib.TOMLDecodeError:
         if raw.strip() and all(ch.isalnum() or ch in "-_" for ch in raw.strip()):
             value = raw.strip()
         else:
             raise CardError(source, key, f"{raw!r} is not a TOML value") from None
+    except ValueError as exc:  # e.g. an integer of more than 4300 digits
+        raise CardError(source, key, f"not a usable TOML value: {exc}") from None
+    except RecursionError:
+        raise CardError(source, key, "the value is nested too deeply") from None
+    if isinstance(value, dict):
+        raise CardError(source, key, "a value must be a number, string, boolean or array, not a "
+                                     "table; set a section's keys one by one, e.g. "
+                                     "--set cbf.d_thr_m=40")
     return key.split("."), value
 
 
 def merge_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
-    """Apply ``--set`` overrides onto a parsed card mapping (deep copy; the input is untouched)."""
+    """Apply ``--set`` overrides onto a parsed card mapping (deep copy; the input is untouched).
+
+    Each key may be set once: a second ``--set`` of the same key (or of a key inside it) is an
+    error, not a silent replacement.
+    """
     import copy
 
     merged = copy.deepcopy(data)
+    seen: dict[str, str] = {}
     for text in overrides:
         path, value = parse_override(text)
+        dotted = ".".join(path)
+        for other, other_text in seen.items():
+            if other == dotted or other.startswith(dotted + ".") or dotted.startswith(other + "."):
+                raise CardError(f"--set {text}", dotted,
+                                f"also set by --set {other_text}; set each key once")
+        seen[dotted] = text
         node = merged
         for part in path[:-1]:
             nxt = node.setdefault(part, {})
@@ -434,6 +636,20 @@ def merge_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any
             node = nxt
         node[path[-1]] = value
     return merged
+
+
+def perception_override(overrides: list[str], mode: str | None) -> list[str]:
+    """``overrides`` plus ``perception.mode=MODE`` for a ``--perception MODE`` flag (if given).
+
+    Refused when a ``--set perception.mode=...`` is given too (one key, one setting).
+    """
+    if not mode:
+        return list(overrides)
+    for text in overrides:
+        if parse_override(text)[0] in (["perception", "mode"], ["perception"]):
+            raise CardError(f"--perception {mode}", "perception.mode",
+                            f"also set by --set {text}; give one of them")
+    return [*overrides, f"perception.mode={mode}"]
 
 
 def builtin_cards_dir() -> Path:
@@ -447,12 +663,27 @@ def builtin_card_ids() -> list[str]:
 
 
 def resolve_card_path(card_or_id: str) -> Path:
-    """A path to a TOML file, or a built-in id (case-insensitive, e.g. ``e1`` -> E1)."""
+    """A path to a TOML file, or a built-in id (case-insensitive, e.g. ``e1`` -> E1).
+
+    A name ending in ``.toml``, or naming something that exists, is a file: it must be a
+    regular file (a directory, a device, a FIFO or a dangling link is refused, each by name).
+    """
     path = Path(card_or_id)
-    if path.suffix == ".toml" or path.exists():
-        if not path.is_file():
-            raise CardError(str(path), "", "no such card file")
-        return path
+    try:
+        is_file_like = path.suffix == ".toml" or path.exists() or path.is_symlink()
+        if is_file_like:
+            if path.is_dir():
+                raise CardError(str(path), "", "is a directory, not a card file")
+            if not path.exists():
+                raise CardError(str(path), "", "no such card file")
+            if not path.is_file():
+                raise CardError(str(path), "", "not a regular file; a card is a TOML file")
+            return path
+    except CardError:
+        raise
+    except (OSError, ValueError) as exc:
+        raise CardError(card_or_id, "", f"cannot be used as a card file: "
+                                        f"{getattr(exc, 'strerror', None) or exc}") from None
     by_lower = {i.lower(): i for i in builtin_card_ids()}
     for candidate in (card_or_id.lower(), f"{card_or_id.lower()}-above"):
         if candidate in by_lower:  # "E1" is E1 above the horizon
@@ -461,23 +692,47 @@ def resolve_card_path(card_or_id: str) -> Path:
                                     + ", ".join(builtin_card_ids()))
 
 
+def _read_card_text(path: Path, source: str) -> str:
+    """The card file's text: UTF-8 (a leading byte-order mark is dropped), at most 1 MiB."""
+    try:
+        with path.open("rb") as fh:
+            raw = fh.read(CARD_FILE_MAX_BYTES + 1)
+    except OSError as exc:
+        raise CardError(source, "", f"cannot read: {exc.strerror or exc}") from None
+    if len(raw) > CARD_FILE_MAX_BYTES:
+        raise CardError(source, "", f"larger than {CARD_FILE_MAX_BYTES >> 20} MiB; a card is a "
+                                    "short TOML file")
+    try:
+        return raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise CardError(source, "", f"not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+
+
 def load_card(card_or_id: str | Path, overrides: list[str] | None = None) -> Card:
     """Load a card file or built-in id, apply ``--set`` overrides, validate."""
     path = resolve_card_path(str(card_or_id))
     source = str(path) if not path.is_relative_to(builtin_cards_dir()) else f"<builtin {path.stem}>"
+    text = _read_card_text(path, source)
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise CardError(source, "", f"not valid TOML: {exc}") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise CardError(source, "", f"cannot read: {exc}") from None
-    data = merge_overrides(data, overrides or [])
+    except ValueError as exc:  # e.g. an integer of more than 4300 digits
+        raise CardError(source, "", f"not a usable card: {exc}") from None
+    except RecursionError:
+        raise CardError(source, "", "not a card: nested too deeply") from None
+    try:
+        data = merge_overrides(data, overrides or [])
+    except RecursionError:
+        raise CardError(source, "", "not a card: nested too deeply") from None
     try:
         return card_from_mapping(data, source)
     except CardError as exc:
-        overridden = {".".join(parse_override(text)[0]): text for text in overrides or []}
-        if exc.key in overridden:  # the override is at fault, not the file
-            raise CardError(f"--set {overridden[exc.key]} (on {source})", exc.key, exc.problem) from None
+        for text in overrides or []:
+            key = ".".join(parse_override(text)[0])
+            if key == exc.key or key.startswith(f"{exc.key}.") or exc.key.startswith(f"{key}."):
+                # the override is at fault, not the file
+                raise CardError(f"--set {text} (on {source})", exc.key, exc.problem) from None
         raise
 
 

@@ -65,10 +65,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _overrides(args: argparse.Namespace) -> list[str]:
-    extra = list(args.overrides)
-    if getattr(args, "perception", None):
-        extra.append(f"perception.mode={args.perception}")
-    return extra
+    from encounters.cards import perception_override
+
+    return perception_override(list(args.overrides), getattr(args, "perception", None))
 
 
 def cmd_cards(args: argparse.Namespace) -> int:
@@ -84,6 +83,23 @@ def cmd_cards(args: argparse.Namespace) -> int:
     return 0
 
 
+def check_run_args(args: argparse.Namespace) -> None:
+    """Refuse ``run``'s numeric options outside what they mean, before any card is loaded.
+
+    ``--seed`` and ``--run-index``: integers 0 .. 2**63 - 1; ``--speedup``: a finite number
+    above 0 (whatever the autopilot; the embedded one does not use it); ``--instance``: 0-50.
+    """
+    from encounters.seeding import check_run_index, check_seed
+
+    if args.seed is not None:
+        check_seed(args.seed)
+    check_run_index(args.run_index)
+    if not (math.isfinite(args.speedup) and args.speedup > 0):
+        raise VisafeSimError(f"--speedup {args.speedup}: allowed a finite number above 0")
+    if not 0 <= args.instance <= 50:
+        raise VisafeSimError(f"--instance {args.instance}: allowed 0-50")
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     """Fly one encounter, print a summary, write the outputs."""
     from encounters.autopilots import ownship_factory
@@ -91,10 +107,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     from encounters.outputs import check_output_dir, write_run_outputs
     from encounters.simulation import run_encounter
 
+    check_run_args(args)
     card = load_card(args.card, _overrides(args))
     seed = card.seed if args.seed is None else args.seed
-    if seed < 0:
-        raise VisafeSimError(f"--seed {seed}: must be >= 0")
     out = args.out or Path("out") / f"{card.id}-{args.policy}-s{seed}-r{args.run_index}"
     check_output_dir(out)
     factory = ownship_factory(args.autopilot, args.sitl_bin, args.sitl_params, args.speedup,

@@ -26,16 +26,38 @@ ESTIMATE_PLOT_FILE = "estimate.png"
 VIDEO_FILE = "cameras.mp4"
 
 
-def check_output_dir(out_dir: Path) -> None:
-    """Fail early (before any simulation) if out_dir cannot be created or written."""
-    target = out_dir if out_dir.exists() else next(
-        (p for p in out_dir.parents if p.exists()), Path("."))
-    if out_dir.exists() and not out_dir.is_dir():
-        raise OutputError(f"--out {out_dir}: exists and is not a directory")
-    if not target.is_dir():
-        raise OutputError(f"--out {out_dir}: {target} is not a directory, so it cannot be created")
-    if not os.access(target, os.W_OK | os.X_OK):
-        raise OutputError(f"--out {out_dir}: {target} is not writable")
+def check_output_dir(out_dir: Path, flag: str = "--out") -> None:
+    """Fail early (before any simulation) if ``out_dir`` cannot be created or written.
+
+    Every component of the path must be a directory (or be missing, below the last one that
+    exists); a dangling symbolic link, a link loop or a file on the way is refused. The last
+    existing directory is probed by making and removing an empty temporary directory in it,
+    since permission bits do not tell (root, read-only mounts, /proc). Nothing is left behind.
+    """
+    existing = Path(".")
+    for part in [*reversed(out_dir.parents), out_dir]:
+        try:
+            os.stat(part)
+        except FileNotFoundError:
+            if os.path.islink(part):
+                raise OutputError(f"{flag} {out_dir}: {part} is a symbolic link to nothing") from None
+            break
+        except OSError as exc:
+            raise OutputError(f"{flag} {out_dir}: {part}: {exc.strerror or exc}") from None
+        except ValueError as exc:
+            raise OutputError(f"{flag} {out_dir}: {exc}") from None
+        if not part.is_dir():
+            if part == out_dir:
+                raise OutputError(f"{flag} {out_dir}: exists and is not a directory")
+            raise OutputError(f"{flag} {out_dir}: {part} is not a directory, so it cannot be created")
+        existing = part
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise OutputError(f"{flag} {out_dir}: {existing} is not writable")
+    try:
+        os.rmdir(tempfile.mkdtemp(prefix=".visafe-probe-", dir=existing))
+    except OSError as exc:
+        raise OutputError(f"{flag} {out_dir}: cannot create a directory in {existing} "
+                          f"({exc.strerror or exc})") from None
 
 
 def write_run_outputs(run: EncounterRun, out_dir: Path) -> dict[str, Path]:
@@ -47,6 +69,13 @@ def write_run_outputs(run: EncounterRun, out_dir: Path) -> dict[str, Path]:
     that differs between two runs of the same card and seed.
     """
     check_output_dir(out_dir)
+    try:
+        return _write_run_outputs(run, out_dir)
+    except OSError as exc:
+        raise OutputError(f"--out {out_dir}: cannot write the outputs: {exc}") from None
+
+
+def _write_run_outputs(run: EncounterRun, out_dir: Path) -> dict[str, Path]:
     out_dir.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=".staging-", dir=out_dir))
     try:

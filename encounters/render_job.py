@@ -9,6 +9,7 @@ exactly what the cameras would have seen on that run.
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 
 from aircraft import AircraftState
@@ -34,14 +35,21 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 def cmd_render(args: argparse.Namespace) -> int:
     """Fly, record the frame-time states, render the video."""
     from encounters.outputs import check_output_dir
+    from encounters.seeding import check_run_index, check_seed
     from encounters.simulation import run_encounter
     from renderer.errors import RendererError
     from renderer.video import render_encounter_video
 
-    card = load_card(args.card, args.overrides)
-    seed = card.seed if args.seed is None else args.seed
+    if args.seed is not None:
+        check_seed(args.seed)
+    check_run_index(args.run_index)
     if not 0.05 <= args.scale <= 1.0:
         raise VisafeSimError(f"--scale {args.scale}: allowed [0.05, 1]")
+    if not (math.isfinite(args.max_seconds) and args.max_seconds >= 0):
+        raise VisafeSimError(f"--max-seconds {args.max_seconds}: allowed a finite number >= 0 "
+                             "(0 renders the whole run)")
+    card = load_card(args.card, args.overrides)
+    seed = card.seed if args.seed is None else args.seed
     check_output_dir(args.out)
     frames: list[tuple[float, AircraftState, AircraftState]] = []
     run = run_encounter(card, args.policy, args.run_index, seed,

@@ -11,7 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from encounters.cards import Card, with_value
+from encounters.cards import SEED_MAX, Card, check_drawn, with_value
+from encounters.errors import VisafeSimError
 
 COMPONENTS = ("randomise", "perception", "intruder_turbulence", "ownship_turbulence", "spare")
 
@@ -28,8 +29,25 @@ class RunSeeds:
     ownship_turbulence_seed: int
 
 
+def check_seed(value: int, what: str = "--seed") -> int:
+    """``value`` if it is a seed (an integer 0 .. 2**63 - 1, what the results store holds)."""
+    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= SEED_MAX:
+        raise VisafeSimError(f"{what} {value}: allowed 0 .. {SEED_MAX} (2**63 - 1)")
+    return value
+
+
+def check_run_index(value: int, what: str = "--run-index") -> int:
+    """``value`` if it is a run index (the spawn key: an integer 0 .. 2**63 - 1)."""
+    return check_seed(value, what)
+
+
 def run_seeds(seed: int, run_index: int) -> RunSeeds:
-    """Spawn the components' generators of run ``run_index`` of a card seeded ``seed``."""
+    """Spawn the components' generators of run ``run_index`` of a card seeded ``seed``.
+
+    Both must be integers 0 .. 2**63 - 1 (:func:`check_seed`).
+    """
+    check_seed(seed, "seed")
+    check_run_index(run_index, "run index")
     children = np.random.SeedSequence(seed, spawn_key=(run_index,)).spawn(len(COMPONENTS))
     return RunSeeds(
         seed=seed,
@@ -42,11 +60,18 @@ def run_seeds(seed: int, run_index: int) -> RunSeeds:
 
 
 def randomise(card: Card, rng: np.random.Generator) -> Card:
-    """Draw every ``[randomise]`` value of the card (in sorted key order) into a copy of it."""
+    """Draw every ``[randomise]`` value of the card (in sorted key order) into a copy of it.
+
+    The drawn card is validated like a written one (:func:`encounters.cards.check_drawn`):
+    a draw outside a key's allowed range raises :class:`~encounters.errors.CardError`.
+    """
+    drawn = card
     for path, dist in card.randomise:
         if dist.distribution == "uniform":
             value = float(rng.uniform(dist.low, dist.high))
         else:
             value = float(np.clip(rng.normal(dist.mean, dist.std), dist.low, dist.high))
-        card = with_value(card, path, value)
-    return dataclasses.replace(card, randomise=())
+        drawn = with_value(drawn, path, value)
+    if not card.randomise:
+        return card
+    return check_drawn(card, dataclasses.replace(drawn, randomise=()))
