@@ -692,8 +692,10 @@ def run_batch(spec: BatchSpec, out_dir: Path, *, workers: int = 2, engine: str =
     say = echo or (lambda text: print(text, file=sys.stderr))
     if engine not in ENGINES:
         raise VisafeSimError(f"--engine {engine!r}: allowed: {', '.join(ENGINES)}")
-    if workers < 0:
-        raise VisafeSimError(f"--workers {workers}: must be >= 0")
+    most = max_workers(engine)
+    if isinstance(workers, bool) or not isinstance(workers, int) or not 0 <= workers <= most:
+        raise VisafeSimError(f"--workers {workers}: allowed 0 .. {most} with --engine {engine} "
+                             "(0 = in this process)")
     if engine == "ray":
         import_ray()
     resolve_run_function(run_fn)
@@ -768,6 +770,15 @@ def _stored_manifest(out_dir: Path) -> dict[str, Any] | None:
         return None if row is None else json.loads(row[0])
     except (sqlite3.Error, ValueError, OSError):
         return None
+
+
+def max_workers(engine: str) -> int:
+    """Most ``--workers`` an engine takes.
+
+    The local pool starts one process per worker: at most four per CPU of this machine (at
+    least 4). Ray's workers only bound the tasks in flight: at most 4096.
+    """
+    return 4096 if engine == "ray" else max(4, 4 * (os.cpu_count() or 1))
 
 
 def check_shared_nominal(store: ResultStore, tasks: Sequence[Task]) -> list[str]:

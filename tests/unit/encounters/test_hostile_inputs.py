@@ -316,6 +316,8 @@ CASES = [
     Case("batch --keep-logs -1", ("batch", "E4", "--keep-logs", "-1", "--workers", "0", *OUT), None,
          "--keep-logs"),
     Case("batch --workers -3", ("batch", "E4", "--workers", "-3", *OUT), None, "--workers"),
+    Case("batch --workers 100000", ("batch", "E4", "--workers", "100000", *OUT), None, "--workers"),
+    Case("check --workers 100000", ("check", "E4", "--workers", "100000"), None, "--workers"),
     Case("batch --weathers fog", ("batch", "E4", "--weathers", "fog", "--workers", "0", *OUT), None,
          "--weathers"),
     Case("batch --weathers and --set weather", ("batch", "E4", "--weathers", "all", "--set",
