@@ -135,6 +135,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f"separation n/a (no sample: the run ended before it started; d_thr {r.d_thr_m:g} m)")
     print(f"NMAC       {'yes' if r.nmac else 'no'}   HROC {hroc}   "
           f"CBF active {100 * r.cbf_active_fraction:.0f} % of control steps")
+    if r.fail_safe_steps:
+        print(f"fail-safe  {r.fail_safe_steps} control steps braked and held on numbers the "
+              f"safety filter could not trust (the log's cbf_fail_safe column)")
     planned_s = run.initial.duration_s
     cut_short = r.duration_s < planned_s - 0.05  # the planned end is rounded to a physics tick
     of_planned = f" (of {planned_s:.1f} s planned)" if cut_short else ""

@@ -94,3 +94,19 @@ def test_unset_bool_columns_are_written_false(tmp_path) -> None:  # noqa: ANN001
     log.write_parquet(tmp_path / "t.parquet")
     back = read_parquet(tmp_path / "t.parquet")
     assert not back["cbf_fail_safe"][0] and not back["cbf_active"][0]
+
+
+def test_cli_summary_says_how_many_steps_failed_safe(monkeypatch: pytest.MonkeyPatch, tmp_path,
+                                                     capsys) -> None:  # noqa: ANN001
+    import encounters.autopilots as autopilots
+    from encounters import cli
+
+    real = simulation.build_pipeline
+    monkeypatch.setattr(simulation, "build_pipeline", lambda *a, **k: _NanBearing(real(*a, **k)))
+    monkeypatch.setattr(autopilots, "ownship_factory",
+                        lambda *a, **k: (lambda c, s: KinematicOwnshipDouble()))
+    assert cli.main(["run", "E1", "--out", str(tmp_path / "out")]) == 0
+    out = capsys.readouterr().out
+    steps = json.loads((tmp_path / "out" / "result.json").read_text())["fail_safe_steps"]
+    assert steps > 0
+    assert f"fail-safe  {steps} control steps" in out
