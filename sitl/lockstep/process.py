@@ -22,6 +22,10 @@ from sitl.ardupilot.process import SitlConfig, SitlProcess
 
 JSON_MODEL = "JSON:127.0.0.1"
 """SITL's ``--model`` for the JSON backend with the physics on (SITL's own) loopback."""
+START_TIME_UTC = 1_735_689_600
+"""SITL's ``--start-time`` (UNIX time, s: 2025-01-01T00:00:00Z). Without it SITL takes the
+system clock's second at boot as the UTC of its simulated GPS (time of week, date): an input
+from the wall clock, different in every run."""
 
 
 class LockstepSitlProcess(SitlProcess):
@@ -38,10 +42,10 @@ class LockstepSitlProcess(SitlProcess):
         self._on_spawn = on_spawn
 
     def command(self, serial0: str) -> list[str]:
-        """The SitlProcess command line with ``--model JSON:127.0.0.1``."""
+        """The SitlProcess command line with ``--model JSON:127.0.0.1`` and a fixed start time."""
         cmd = super().command(serial0)
         cmd[cmd.index("--model") + 1] = JSON_MODEL
-        return cmd
+        return [*cmd, "--start-time", str(START_TIME_UTC)]
 
     def spawned(self, pid: int) -> None:
         """Serve the physics socket from the moment the binary runs (see the module docstring)."""

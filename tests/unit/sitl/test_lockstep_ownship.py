@@ -75,6 +75,10 @@ def test_sitl_command_uses_the_json_backend(tmp_path: Path) -> None:
     cmd = LockstepSitlProcess(cfg, on_spawn=lambda pid: None).command("uart:/dev/null")
     assert cmd[cmd.index("--model") + 1] == JSON_MODEL == "JSON:127.0.0.1"
     assert "hexa" not in cmd and json_port(3) == 9032
+    # the simulated GPS's UTC is fixed, not the system clock's at boot
+    from sitl.lockstep.process import START_TIME_UTC
+
+    assert cmd[cmd.index("--start-time") + 1] == str(START_TIME_UTC)
 
 
 def test_lockstep_sitl_runs_at_speedup_1() -> None:
