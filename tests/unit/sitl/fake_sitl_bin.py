@@ -48,6 +48,7 @@ def main() -> int:
     parser.add_argument("-I", dest="instance", type=int, default=0)
     parser.add_argument("--home")
     parser.add_argument("--defaults")
+    parser.add_argument("--start-time")  # the lockstep SITL's fixed UTC (ignored here)
     for i in range(10):
         parser.add_argument(f"--serial{i}")
     args = parser.parse_args()
