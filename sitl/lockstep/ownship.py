@@ -53,6 +53,15 @@ setpoint re-sends from DroneKit's thread). What used to depend on the wall clock
 Measured (this machine, 05:20-05:30 UTC, ArduCopter V4.7.0-dev of July 2025): E1 nominal 4
 runs in one process and E4 ViSafe 5 runs: identical logs and result.json (E4 72.865 m every
 time); before, E1 nominal 3 runs: 1.5 and 5.6 mm apart (one set-up at 120 s).
+
+Still open: with other processes loading the CPU, the first lockstep run of a Python process
+sometimes differs from the later ones by 0.5-3 mm (E1 nominal, about 2 in 3 such first runs;
+later runs of the same process, and unloaded runs, identical). Recorded frame by frame, the
+physics replies and the frames at which messages were handed to SITL are identical up to a
+frame where one motor's PWM from SITL differs by 1 us; it happens in loopback isolation too
+(so not the pty or the relay), without SITL re-sending a frame, with SITL's GPS start time
+fixed, and EKF_STATUS_REPORT agrees until that moment. Its cause inside SITL (its log_io
+thread is the only other thread) is not found.
 """
 
 from __future__ import annotations
