@@ -3,7 +3,7 @@
 The paper's simulated campaign is 3 geometries x 2 horizons x 10 weathers x 200 runs x
 {nominal, ViSafe} = 24,000 runs (``visafe-sim batch E1 E2 E3 --weathers all --runs 200``).
 The engine flies each nominal run once for all ten weathers (the nominal plan never reads the
-perception; see encounters.batch.build_tasks), so the campaign is 13,254 flights: 12,000 ViSafe
+perception; see encounters.campaign.batch.build_tasks), so the campaign is 13,254 flights: 12,000 ViSafe
 and 1,254 nominal. The subset is one card per geometry (E1-above head-on, E2-below overtake,
 E3-above crossing) in one weather, flown with both policies on the same seeds; perception is
 surrogate when the loop offers it, else truth (the note says which).
@@ -16,7 +16,7 @@ Figures:
   flight; the workers' start-up, a few seconds once per batch, is excluded), the campaign time
   it implies (13,254 flights / rate), and the 2-vs-1 speed-up. These depend on the load of
   the machine, given in the notes.
-The goal of issue 10 is under 30 minutes for the 24,000 runs on this 2-core machine.
+The goal: under 30 minutes for the 24,000 runs on the 2-core CI machine.
 """
 
 from __future__ import annotations
@@ -27,8 +27,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from encounters.batch import BatchSpec, build_tasks, run_batch
-from encounters.cards import WEATHERS
+from encounters.campaign.batch import BatchSpec, build_tasks, run_batch
+from encounters.core.cards import WEATHERS
 
 GOAL_MIN = 30.0
 CARDS = ("E1-above", "E2-below", "E3-above")
@@ -36,8 +36,8 @@ CARDS = ("E1-above", "E2-below", "E3-above")
 
 def _perception() -> str:
     """Surrogate if the loop runs it, else truth."""
-    from encounters.cards import load_card
-    from encounters.simulation import run_encounter
+    from encounters.core.cards import load_card
+    from encounters.core.loop import run_encounter
 
     card = load_card("E1-above", ["perception.mode=surrogate", "intruder.time_to_cpa_s=5",
                                   "thresholds.run_after_cpa_s=0"])

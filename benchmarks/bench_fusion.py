@@ -21,13 +21,14 @@ import time
 import numpy as np
 
 from aircraft import AircraftState
-from encounters.perception.surrogate import (
+from encounters.core.perception.rig import rig_cameras
+from encounters.core.perception.surrogate import (
     PAPER_ACTIVE_CAMERA_IDS,
     IntruderTruth,
     SurrogatePerception,
     SurrogateSensorModel,
-    paper_camera_rig,
 )
+from renderer.rig import CameraRig
 from visafe.fusion import MultiViewTracker
 from visafe.types import Odometry
 
@@ -37,7 +38,7 @@ def _state(t, p, v):
 
 
 def _record(duration_s: float, seed: int = 0):
-    rig = paper_camera_rig()
+    rig = rig_cameras(CameraRig(t_body_cam_m=np.zeros(3)))
     model = SurrogateSensorModel()
     sp = SurrogatePerception(rig, model, active_camera_ids=PAPER_ACTIVE_CAMERA_IDS)
     rng = np.random.default_rng(seed)
@@ -57,7 +58,7 @@ def _record(duration_s: float, seed: int = 0):
 
 def _replay(calls, model, repeats: int):
     """Per-call wall times (perf_counter) and CPU times of this thread (thread_time), s."""
-    rig = paper_camera_rig()
+    rig = rig_cameras(CameraRig(t_body_cam_m=np.zeros(3)))
     cams = [rig[c] for c in PAPER_ACTIVE_CAMERA_IDS]
     wall: dict[bool, list[float]] = {True: [], False: []}
     cpu: dict[bool, list[float]] = {True: [], False: []}

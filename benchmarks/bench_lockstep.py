@@ -80,9 +80,9 @@ class _Timed:
 
 def _fly(autopilot: str, instance: int, perception: str = "truth",
          policy: str = "nominal") -> _Timed:
-    from encounters.autopilots import ownship_factory
-    from encounters.cards import load_card
-    from encounters.simulation import run_encounter
+    from encounters.core.autopilots import ownship_factory
+    from encounters.core.cards import load_card
+    from encounters.core.loop import run_encounter
 
     base = ownship_factory(autopilot, None, None, 10.0, instance)
     made: list[_Timed] = []

@@ -7,10 +7,10 @@ import statistics
 import time
 
 import aircraft
-from encounters.cards import TICK_HZ, load_card
-from encounters.geometry import initial_conditions
-from encounters.seeding import randomise, run_seeds
-from encounters.simulation import run_encounter, site_of, wind_of
+from encounters.core.cards import TICK_HZ, load_card
+from encounters.core.geometry import initial_conditions
+from encounters.core.loop import run_encounter, site_of, wind_of
+from encounters.core.seeding import randomise, run_seeds
 
 
 def _bare_jsbsim(card, run_index: int) -> float:

@@ -4,7 +4,7 @@
 (embedded ownship, ViSafe policy) flown with the renderer, the AirTrack-style detector, the
 multi-view fusion and the CBF in lockstep. Rows: the real-time factor (simulated s per
 wall s; goal 1.0) with the default view gating (a camera is rendered and detected only
-when an intruder may be in its image; see ``encounters.perception.rendered``) and with
+when an intruder may be in its image; see ``encounters.core.perception.rendered``) and with
 every camera rendered at every frame; per camera frame the wall and process CPU time of
 rendering and of the detector (they overlap: the detector works in its own thread while
 the next camera renders), the perception wall per rendered frame (what bounds the factor),
@@ -22,8 +22,8 @@ import os
 import sys
 import time
 
-from encounters.cards import load_card
-from encounters.simulation import run_encounter
+from encounters.core.cards import load_card
+from encounters.core.loop import run_encounter
 
 CARD = "E1"
 SEED = 1

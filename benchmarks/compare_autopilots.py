@@ -14,9 +14,9 @@ import statistics
 
 import numpy as np
 
-from encounters.autopilots import ownship_factory
-from encounters.cards import load_card
-from encounters.simulation import run_encounter
+from encounters.core.autopilots import ownship_factory
+from encounters.core.cards import load_card
+from encounters.core.loop import run_encounter
 from sitl.ownship import TICK_HZ, VelocitySetpoint
 
 CARDS = ("E1-above", "E2-above", "E3-above", "E4", "E5")
@@ -70,7 +70,7 @@ def main() -> int:
                   f"{'/'.join(sorted({r.outcome.value for r in s}))} |", flush=True)
     card = load_card("E1")
     for name, factory in (("embedded", embedded), ("sitl", sitl)):
-        from encounters.seeding import run_seeds
+        from encounters.core.seeding import run_seeds
 
         ownship = factory(card, run_seeds(0, 0))
         try:

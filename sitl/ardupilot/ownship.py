@@ -19,7 +19,8 @@ A later ``reset`` reuses the running SITL (steps 2-3 only).
 SITL with its built-in physics runs free on its own clock; when the loop is slower than
 ``speedup`` allows, the autopilot's clock runs ahead of the loop's ticks. ``max_lag_s`` records
 the largest lead seen at ``advance_to`` (a warning is logged once above 0.1 s): the cure is a
-lower ``--speedup`` (or the lockstep backend of issue 9), never silently dropped steps.
+lower ``--speedup`` (or the lockstep backend, ``--autopilot ardupilot-lockstep``,
+:mod:`sitl.lockstep`), never silently dropped steps.
 
 Every :class:`OwnshipFault` closes the ownship (SITL stopped) before it propagates.
 """

@@ -171,10 +171,10 @@ def test_sitl_crash_is_an_autopilot_fault() -> None:
 @pytest.mark.parametrize("card_id", ["E1", "E4"])
 def test_encounter_with_visafe_on_real_sitl(card_id: str) -> None:
     """The whole card through the CLI's factory: nominal loses separation, ViSafe keeps it."""
-    from encounters.autopilots import ownship_factory
-    from encounters.cards import load_card
-    from encounters.results import Outcome
-    from encounters.simulation import run_encounter
+    from encounters.core.autopilots import ownship_factory
+    from encounters.core.cards import load_card
+    from encounters.core.loop import run_encounter
+    from encounters.core.results import Outcome
 
     card = load_card(card_id)
     factory = ownship_factory("ardupilot", None, PARAMS, SPEEDUP, instance=8)
@@ -188,9 +188,9 @@ def test_encounter_with_visafe_on_real_sitl(card_id: str) -> None:
 
 def test_slow_perception_slows_sitl_down() -> None:
     """A perception step slower than SITL at speed-up 10 lowers SIM_SPEEDUP; the run completes."""
-    from encounters.autopilots import ownship_factory
-    from encounters.cards import load_card
-    from encounters.simulation import run_encounter
+    from encounters.core.autopilots import ownship_factory
+    from encounters.core.cards import load_card
+    from encounters.core.loop import run_encounter
 
     made = []
     base = ownship_factory("ardupilot", None, PARAMS, SPEEDUP, instance=9)

@@ -2,8 +2,9 @@ import json
 
 import pytest
 
-from encounters.detector_training import EvalConfig, evaluate
-from encounters.perception.surrogate import load_surrogate_model
+from encounters.core.perception.surrogate import load_surrogate_model
+from encounters.training.evaluation import evaluate
+from encounters.training.scoring import EvalConfig
 
 pytestmark = [pytest.mark.slow, pytest.mark.render]
 

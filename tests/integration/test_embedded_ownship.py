@@ -2,8 +2,8 @@
 
 Each profile's command columns (cmd_vn, cmd_ve, cmd_yaw_rate) are re-sent at 50 Hz, the
 ownship starts in the reference's initial state (hover or 10 m/s north at 30 m), and the
-summary figures (tests/data/arducopter-sitl-guided/summary.txt) are asserted with the
-tolerances of issue 3.
+summary figures (tests/data/arducopter-sitl-guided/summary.txt) are asserted within the
+tolerances stated at each test.
 """
 
 from __future__ import annotations
@@ -114,7 +114,8 @@ def test_embedded_is_an_ownship() -> None:
 
 def test_speed_step_times(p1: Trace) -> None:
     vn = p1.v_ned[:, 0]
-    # reference 0.77 / 2.38 / 4.57 s (issue: 0.9 / 2.4 / 4.6), tolerance 0.5 s
+    # reference 0.77 / 2.38 / 4.57 s (DESIGN.md section 5: about 4.6 s to 90 %),
+    # tolerance 0.5 s
     for frac, ref in ((0.1, 0.77), (0.5, 2.38), (0.9, 4.57)):
         t = crossing_time(p1.t, vn, 10.0 * frac)
         assert abs(t - ref) < 0.5, f"t{int(frac * 100)} = {t:.2f} s, reference {ref} s"

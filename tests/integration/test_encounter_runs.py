@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from encounters.cli import main
-from encounters.trajectory_log import COLUMNS, read_parquet
+from encounters.core.trajectory_log import COLUMNS, read_parquet
 
 
 def test_e1_nominal_seed_1_loses_separation_and_writes_outputs(tmp_path: Path,
@@ -36,8 +36,8 @@ def test_e1_nominal_seed_1_loses_separation_and_writes_outputs(tmp_path: Path,
 
 @pytest.mark.parametrize("card_id", ["E1-below", "E4"])
 def test_visafe_keeps_separation_where_nominal_loses_it(card_id: str, tmp_path: Path) -> None:
-    from encounters.cards import load_card
-    from encounters.simulation import run_encounter
+    from encounters.core.cards import load_card
+    from encounters.core.loop import run_encounter
 
     card = load_card(card_id)
     nominal = run_encounter(card, "nominal", run_index=7).result

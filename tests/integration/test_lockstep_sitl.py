@@ -120,9 +120,9 @@ class TestTakeoffHoverStep:
 
 
 def _encounter(card_id: str, policy: str, instance: int) -> tuple[object, np.ndarray]:
-    from encounters.autopilots import ownship_factory
-    from encounters.cards import load_card
-    from encounters.simulation import run_encounter
+    from encounters.core.autopilots import ownship_factory
+    from encounters.core.cards import load_card
+    from encounters.core.loop import run_encounter
 
     factory = ownship_factory("ardupilot-lockstep", None, PARAMS, instance=instance)
     run = run_encounter(load_card(card_id), policy, 0, ownship_factory=factory)
@@ -140,7 +140,7 @@ def test_same_card_and_seed_repeat_bit_for_bit(card_id: str, policy: str, repeat
     Known remaining case: on a CPU loaded by other processes the first run of a process can
     still differ by millimetres (see sitl.lockstep.ownship); this test then fails, as it should.
     """
-    from encounters.outputs import write_run_outputs
+    from encounters.core.outputs import write_run_outputs
 
     runs = [_encounter(card_id, policy, 12) for _ in range(repeats)]
     blobs = []
@@ -165,7 +165,7 @@ def test_same_card_and_seed_repeat_bit_for_bit(card_id: str, policy: str, repeat
 
 @pytest.mark.parametrize(("card_id", "instance"), [("E1", 13), ("E4", 14)])
 def test_visafe_completes(card_id: str, instance: int) -> None:
-    from encounters.results import Outcome
+    from encounters.core.results import Outcome
 
     run, _ = _encounter(card_id, "visafe", instance)
     r = run.result  # type: ignore[attr-defined]

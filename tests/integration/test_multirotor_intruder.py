@@ -1,4 +1,4 @@
-"""The M600-class intruder holds course, ground speed and altitude (issue 3).
+"""The M600-class intruder holds course, ground speed and altitude.
 
 Ground speed within 0.5 m/s, course within 2 deg, altitude within 2 m for 120 s at the cards'
 speeds (5, 10, 18 m/s), in still air and in a 5 m/s crosswind (ground track held).

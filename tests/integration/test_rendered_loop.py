@@ -13,9 +13,9 @@ pytestmark = [pytest.mark.slow, pytest.mark.render]
 def test_short_rendered_e1_gates_cameras_and_writes_the_video(tmp_path: Path) -> None:
     import cv2
 
-    from encounters.cards import load_card
-    from encounters.outputs import write_run_outputs
-    from encounters.simulation import run_encounter
+    from encounters.core.cards import load_card
+    from encounters.core.loop import run_encounter
+    from encounters.core.outputs import write_run_outputs
 
     card = load_card("E1", ["perception.mode=rendered", "intruder.time_to_cpa_s=6",
                             "thresholds.run_after_cpa_s=3"])

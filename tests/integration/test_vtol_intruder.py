@@ -1,4 +1,4 @@
-"""The VTOL quadplane intruder holds ground speed, course and altitude for 120 s (issue 3).
+"""The VTOL quadplane intruder holds ground speed, course and altitude for 120 s.
 
 Tolerances: ground speed 0.5 m/s, course over ground 2 deg, altitude 2 m, checked at every
 physics step (120 Hz) from SETTLE_S after a trimmed start to 120 s. Speeds 18, 25, 30 m/s (the

@@ -11,7 +11,7 @@ import argparse
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
-from encounters import checks
+from encounters.cli import check as check_cmd
 
 CARDS = sorted(str(p) for p in (Path(__file__).parent / "cards").glob("*.toml"))
 
@@ -19,10 +19,10 @@ CARDS = sorted(str(p) for p in (Path(__file__).parent / "cards").glob("*.toml"))
 def test_scenario_cards_pass_their_expect_blocks(tmp_path, capsys):
     assert len(CARDS) >= 3
     parser = argparse.ArgumentParser()
-    checks.add_parser(parser.add_subparsers(dest="command"))
+    check_cmd.add_parser(parser.add_subparsers(dest="command"))
     junit = tmp_path / "scenarios.xml"
     args = parser.parse_args(["check", *CARDS, "--junit", str(junit), "--no-progress"])
-    rc = checks.cmd_check(args)
+    rc = check_cmd.cmd_check(args)
     out = capsys.readouterr().out
     assert rc == 0, out
     assert "verdict: PASS" in out and "INCONCLUSIVE" not in out

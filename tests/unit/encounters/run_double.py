@@ -1,4 +1,4 @@
-"""TEST DOUBLE of encounters.simulation.run_encounter for the batch/store/checks tests.
+"""TEST DOUBLE of encounters.core.loop.run_encounter for the batch/store/checks tests.
 
 It flies nothing: it draws the card's randomised plan with the real seeding rule and makes up
 a deterministic result from it (nominal: separation = nominal miss distance; ViSafe: the miss
@@ -23,10 +23,10 @@ from pathlib import Path
 
 import numpy as np
 
-from encounters.cards import Card
-from encounters.results import EncounterResult, Outcome
-from encounters.seeding import randomise, run_seeds
-from encounters.trajectory_log import COLUMNS, TrajectoryLog
+from encounters.core.cards import Card
+from encounters.core.results import EncounterResult, Outcome
+from encounters.core.seeding import randomise, run_seeds
+from encounters.core.trajectory_log import COLUMNS, TrajectoryLog
 
 RUN_FUNCTION = "tests.unit.encounters.run_double:fake_run_encounter"
 

@@ -21,17 +21,12 @@ from pathlib import Path
 
 import pytest
 
-from encounters import batch
-from encounters.batch import (
-    BatchSpec,
-    build_tasks,
-    expand_card_refs,
-    parse_weathers,
-    run_batch,
-)
-from encounters.cards import WEATHERS, load_card
-from encounters.errors import VisafeSimError
-from encounters.store import STORE_FILE, ResultStore, StoreError
+from encounters.campaign import batch
+from encounters.campaign.batch import BatchSpec, build_tasks, expand_card_refs, parse_weathers, run_batch
+from encounters.campaign.store import STORE_FILE, ResultStore, StoreError
+from encounters.cli import batch as batch_cmd
+from encounters.core.cards import WEATHERS, load_card
+from encounters.core.errors import VisafeSimError
 from tests.unit.encounters.run_double import RUN_FUNCTION, fake_run_encounter
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -185,7 +180,7 @@ def test_a_dying_worker_fails_only_its_own_run(tmp_path, monkeypatch):
 
 
 def test_engine_ray_without_ray_is_one_line_error(tmp_path):
-    pytest.importorskip("encounters.batch")
+    pytest.importorskip("encounters.campaign.batch")
     try:
         import ray  # noqa: F401
     except ImportError:
@@ -212,7 +207,7 @@ DRIVER = textwrap.dedent("""
     # Ctrl-C as in a terminal, even when the suite runs as a background job (SIGINT ignored)
     signal.signal(signal.SIGINT, signal.default_int_handler)
     from pathlib import Path
-    from encounters.batch import BatchSpec, run_batch
+    from encounters.campaign.batch import BatchSpec, run_batch
     from tests.unit.encounters.run_double import RUN_FUNCTION
     run_batch(BatchSpec(cards=("E1", "E4"), runs=8), Path(sys.argv[1]), workers=2,
               run_fn=RUN_FUNCTION, progress=False, resume=sys.argv[2:] == ["--resume"])
@@ -315,7 +310,7 @@ def test_batch_killed_at_random_points_again_and_again_loses_and_duplicates_noth
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser()
     sub = parser.add_subparsers(dest="command")
-    batch.add_parser(sub)
+    batch_cmd.add_parser(sub)
     return parser
 
 
@@ -324,21 +319,21 @@ def test_cmd_batch_prints_tables_and_a_bare_resume_reuses_the_manifest(tmp_path,
     args = _parser().parse_args(["batch", "E1-above", "--runs", "3", "--out", str(out),
                                  "--workers", "0", "--run-function", RUN_FUNCTION,
                                  "--no-progress"])
-    assert batch.cmd_batch(args) == 0
+    assert batch_cmd.cmd_batch(args) == 0
     text = capsys.readouterr().out
     assert "6 ok, 0 errors" in text and "E1" in text and "P(NMAC)" in text
     args = _parser().parse_args(["batch", "--resume", "--runs", "4", "--out", str(out),
                                  "--workers", "0", "--run-function", RUN_FUNCTION,
                                  "--no-progress"])
-    assert batch.cmd_batch(args) == 0
+    assert batch_cmd.cmd_batch(args) == 0
     assert "2 ok" in capsys.readouterr().out
     assert len(_store_rows(out)) == 8
     with pytest.raises(VisafeSimError, match="at least one CARD"):
-        batch.spec_from_args(_parser().parse_args(["batch", "--out", str(tmp_path / "new")]))
+        batch_cmd.spec_from_args(_parser().parse_args(["batch", "--out", str(tmp_path / "new")]))
     bad = _parser().parse_args(["batch", "E4", "--out", str(tmp_path / "x"),
                                 "--run-function", "nope"])
     with pytest.raises(VisafeSimError, match="MODULE:FUNCTION"):
-        batch.cmd_batch(bad)
+        batch_cmd.cmd_batch(bad)
 
 
 def test_report_is_self_contained_with_tables_beside_the_paper(tmp_path, capsys):
@@ -365,7 +360,7 @@ def test_report_is_self_contained_with_tables_beside_the_paper(tmp_path, capsys)
 
 def test_real_nominal_runs_do_not_depend_on_the_weather():
     """The premise of shared nominal runs, on the real loop (short E1 head-on, in range)."""
-    from encounters.simulation import run_encounter
+    from encounters.core.loop import run_encounter
 
     texts = set()
     for weather in ("clear_noon", "light_fog"):

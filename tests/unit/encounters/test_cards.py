@@ -7,13 +7,13 @@ from pathlib import Path
 
 import pytest
 
-from encounters.cards import (
+from encounters.core.cards import (
     TICK_HZ,
     builtin_card_ids,
     load_card,
     parse_override,
 )
-from encounters.errors import CardError
+from encounters.core.errors import CardError
 
 EXPECTED_IDS = {"E1-above", "E1-below", "E2-above", "E2-below", "E3-above", "E3-below", "E4", "E5"}
 

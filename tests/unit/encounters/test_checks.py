@@ -9,13 +9,15 @@ import xml.etree.ElementTree as ET
 
 import pytest
 
-from encounters import checks
-from encounters.cards import ExpectCard, load_card
-from encounters.checks import evaluate_expect, junit_xml, run_checks
-from encounters.criteria import Verdict
-from encounters.errors import VisafeSimError
-from encounters.results import Outcome
-from encounters.tables import clopper_pearson
+from encounters.campaign.tables import clopper_pearson
+from encounters.cli import check as check_cmd
+from encounters.core.cards import ExpectCard, load_card
+from encounters.core.errors import VisafeSimError
+from encounters.core.results import Outcome
+from encounters.flighttest import expectations
+from encounters.flighttest.checks import junit_xml, run_checks
+from encounters.flighttest.criteria import Verdict
+from encounters.flighttest.expectations import evaluate_expect
 from tests.unit.encounters.run_double import RUN_FUNCTION, fake_run_encounter
 
 
@@ -95,7 +97,7 @@ def test_run_checks_and_junit(tmp_path):
 
 def _parser():
     parser = argparse.ArgumentParser()
-    checks.add_parser(parser.add_subparsers(dest="command"))
+    check_cmd.add_parser(parser.add_subparsers(dest="command"))
     return parser
 
 
@@ -105,18 +107,18 @@ def test_cmd_check_exit_codes_and_junit_file(tmp_path, capsys):
     junit = tmp_path / "out.xml"
     args = _parser().parse_args([*base, "--set", "expect.min_separation_m=10",
                                  "--junit", str(junit)])
-    assert checks.cmd_check(args) == 0
+    assert check_cmd.cmd_check(args) == 0
     assert "FAILED" not in capsys.readouterr().out
     assert ET.parse(junit).getroot().get("failures") == "0"
     args = _parser().parse_args([*base, "--set", "expect.min_separation_m=500"])
-    assert checks.cmd_check(args) == 1
+    assert check_cmd.cmd_check(args) == 1
     out = capsys.readouterr().out
     assert re.search(r"FAIL +separation min >= 500 m", out) and "1 FAILED" in out
     assert "verdict: FAIL" in out
     with pytest.raises(VisafeSimError, match="does not exist"):
-        checks.cmd_check(_parser().parse_args([*base, "--junit", str(tmp_path / "no" / "x")]))
+        check_cmd.cmd_check(_parser().parse_args([*base, "--junit", str(tmp_path / "no" / "x")]))
     with pytest.raises(VisafeSimError, match="expect.p_nmac_max"):
-        checks.cmd_check(_parser().parse_args([*base, "--set", "expect.p_nmac_max=2"]))
+        check_cmd.cmd_check(_parser().parse_args([*base, "--set", "expect.p_nmac_max=2"]))
 
 
 def test_check_is_wired_into_visafe_sim(tmp_path, capsys):
@@ -133,9 +135,9 @@ def test_check_is_wired_into_visafe_sim(tmp_path, capsys):
 def test_min_vertical_separation_criterion() -> None:
     import dataclasses
 
-    from encounters.cards import ExpectCard
-    from encounters.checks import evaluate_expect
-    from encounters.results import EncounterResult, Outcome
+    from encounters.core.cards import ExpectCard
+    from encounters.core.results import EncounterResult, Outcome
+    from encounters.flighttest.expectations import evaluate_expect
 
     base = EncounterResult(
         card_id="c", run_index=0, seed=1, policy="visafe", perception="truth", autopilot="x",
@@ -154,7 +156,7 @@ def test_min_vertical_separation_criterion() -> None:
 
 
 def _records(card, n):
-    from encounters.store import RunRecord, TaskInfo, TaskKey
+    from encounters.campaign.store import RunRecord, TaskInfo, TaskKey
 
     info = TaskInfo("E1", "head-on", "above", True, "truth")
     recs = []
@@ -166,8 +168,9 @@ def _records(card, n):
 
 
 def test_field_card_wind_and_reaction_margin_criteria_judge_the_plans():
-    from encounters.rehearsal import reaction_profile, resolve_field_card
-    from encounters.seeding import randomise, run_seeds
+    from encounters.core.seeding import randomise, run_seeds
+    from encounters.flighttest.reaction import reaction_profile
+    from encounters.flighttest.rehearsal import resolve_field_card
 
     card = load_card(resolve_field_card("E1"))
     recs = _records(card, 6)
@@ -179,7 +182,7 @@ def test_field_card_wind_and_reaction_margin_criteria_judge_the_plans():
 
     def judged(**kw):
         c = dataclasses.replace(card, expect=dataclasses.replace(card.expect, **kw))
-        return _by_name(checks.evaluate_plan_criteria(c, recs))
+        return _by_name(expectations.evaluate_plan_criteria(c, recs))
 
     ok = judged(max_wind_mps=max(winds), min_reaction_margin_s=margin - 1e-9)
     assert ok["max_wind_mps"].passed and ok["max_wind_mps"].value == pytest.approx(max(winds))
@@ -188,7 +191,7 @@ def test_field_card_wind_and_reaction_margin_criteria_judge_the_plans():
     bad = judged(max_wind_mps=max(winds) - 0.01, min_reaction_margin_s=margin + 0.01)
     assert not bad["max_wind_mps"].passed and not bad["min_reaction_margin_s"].passed
     # both keys reach check_records, and a card with only them is not "empty"
-    crit = _by_name(checks.check_records(card, recs).criteria)
+    crit = _by_name(expectations.check_records(card, recs).criteria)
     assert {"max_wind_mps", "min_reaction_margin_s"} <= set(crit)
-    assert not checks.expect_is_empty(ExpectCard(max_wind_mps=3.0))
-    assert checks.expect_is_empty(ExpectCard())
+    assert not expectations.expect_is_empty(ExpectCard(max_wind_mps=3.0))
+    assert expectations.expect_is_empty(ExpectCard())

@@ -1,4 +1,4 @@
-"""The surrogate's binned probability-of-track fit (encounters.detector_training)."""
+"""The surrogate's binned probability-of-track fit (encounters.training.evaluation)."""
 
 from __future__ import annotations
 
@@ -6,7 +6,8 @@ import math
 
 import numpy as np
 
-from encounters.detector_training import TABLE_SIZE_EDGES_PX, FrameRecord, fit_track_table
+from encounters.training.calibration import TABLE_SIZE_EDGES_PX, fit_track_table
+from encounters.training.scoring import FrameRecord
 
 
 def _rec(size: float, above: bool, weather: str, tracked: bool) -> FrameRecord:

@@ -9,11 +9,11 @@ import math
 import numpy as np
 import pytest
 
-import encounters.simulation as simulation
-from encounters.cards import load_card
-from encounters.results import EncounterResult
-from encounters.simulation import actuation_limits, run_encounter
-from encounters.trajectory_log import COLUMNS, read_parquet
+import encounters.core.loop as simulation
+from encounters.core.cards import load_card
+from encounters.core.loop import actuation_limits, run_encounter
+from encounters.core.results import EncounterResult
+from encounters.core.trajectory_log import COLUMNS, read_parquet
 from tests.unit.encounters.doubles import KinematicOwnshipDouble
 
 BROKEN_FUSION_TICKS = range(20, 26)  # which non-empty fusion outputs get a NaN bearing
@@ -87,7 +87,7 @@ def test_results_written_before_the_field_still_load() -> None:
 
 
 def test_unset_bool_columns_are_written_false(tmp_path) -> None:  # noqa: ANN001
-    from encounters.trajectory_log import TrajectoryLog
+    from encounters.core.trajectory_log import TrajectoryLog
 
     log = TrajectoryLog()
     log.append(tuple([math.nan] * len(COLUMNS)))
@@ -98,7 +98,7 @@ def test_unset_bool_columns_are_written_false(tmp_path) -> None:  # noqa: ANN001
 
 def test_cli_summary_says_how_many_steps_failed_safe(monkeypatch: pytest.MonkeyPatch, tmp_path,
                                                      capsys) -> None:  # noqa: ANN001
-    import encounters.autopilots as autopilots
+    import encounters.core.autopilots as autopilots
     from encounters import cli
 
     real = simulation.build_pipeline

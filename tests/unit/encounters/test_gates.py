@@ -15,11 +15,12 @@ from pathlib import Path
 
 import pytest
 
-from encounters import checks
-from encounters.cards import ExpectCard, load_card
-from encounters.checks import check_records, evaluate_expect, evaluate_plan_criteria
+from encounters.campaign.store import STORE_FILE, ResultStore, StoreError
+from encounters.campaign.tables import clopper_pearson
 from encounters.cli import main
-from encounters.criteria import (
+from encounters.core.cards import ExpectCard, load_card
+from encounters.flighttest import checks
+from encounters.flighttest.criteria import (
     EXIT_FAIL,
     EXIT_INCONCLUSIVE,
     EXIT_PASS,
@@ -32,8 +33,7 @@ from encounters.criteria import (
     runs_to_decide,
     runs_to_pass_without_events,
 )
-from encounters.store import STORE_FILE, ResultStore, StoreError
-from encounters.tables import clopper_pearson
+from encounters.flighttest.expectations import check_records, evaluate_expect, evaluate_plan_criteria
 from tests.unit.encounters.run_double import RUN_FUNCTION, fake_run_encounter
 
 FAST = ["--workers", "0", "--run-function", RUN_FUNCTION, "--no-progress"]
@@ -246,8 +246,8 @@ def test_check_out_is_checked_before_flying(tmp_path, capsys):
 
 
 def test_zero_runs_are_refused_by_the_gates_themselves(tmp_path, capsys):
-    from encounters.errors import VisafeSimError
-    from encounters.rehearsal import rehearse
+    from encounters.core.errors import VisafeSimError
+    from encounters.flighttest.rehearsal import rehearse
 
     with pytest.raises(VisafeSimError, match="--runs 0"):
         checks.run_checks(["E4"], runs=0, workers=0, run_fn=RUN_FUNCTION)

@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from encounters.cards import load_card
-from encounters.geometry import initial_conditions
-from encounters.seeding import randomise, run_seeds
+from encounters.core.cards import load_card
+from encounters.core.geometry import initial_conditions
+from encounters.core.seeding import randomise, run_seeds
 
 
 def _cpa(ic):  # straight-line closest approach of the nominal velocities

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import pytest
 
-import encounters.simulation
+import encounters.core.loop
 from encounters.cli import main
 
 MINIMAL = 'id = "hostile"\n'
@@ -93,7 +93,7 @@ def _store(name: str, data: bytes | None = None) -> Callable[[Path], None]:
     """A batch folder holding a ``results.sqlite``: an empty file, garbage, or a real store
     with a manifest of another batch."""
     def make(tmp: Path) -> None:
-        from encounters.store import ResultStore
+        from encounters.campaign.store import ResultStore
 
         folder = tmp / name
         folder.mkdir()
@@ -396,7 +396,7 @@ def tripwire(monkeypatch: pytest.MonkeyPatch) -> None:
     def flew(*args: object, **kwargs: object) -> None:
         raise Flew("a hostile input reached run_encounter")
 
-    monkeypatch.setattr(encounters.simulation, "run_encounter", flew)
+    monkeypatch.setattr(encounters.core.loop, "run_encounter", flew)
 
 
 @pytest.mark.usefixtures("tripwire")

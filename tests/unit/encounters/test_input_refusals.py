@@ -12,8 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import encounters.simulation
-from encounters.cards import (
+import encounters.core.loop
+from encounters.cli import main
+from encounters.core.cards import (
     SEED_MAX,
     Card,
     Distribution,
@@ -21,9 +22,9 @@ from encounters.cards import (
     builtin_card_ids,
     load_card,
 )
-from encounters.cli import main
-from encounters.errors import CardError, VisafeSimError
-from encounters.seeding import randomise, run_seeds
+from encounters.core.errors import CardError, VisafeSimError
+from encounters.core.seeding import randomise, run_seeds
+from encounters.flighttest.rehearsal import field_cards_dir
 
 
 class Flew(BaseException):
@@ -35,7 +36,7 @@ def no_flight(monkeypatch: pytest.MonkeyPatch) -> None:
     def flew(*args: object, **kwargs: object) -> None:
         raise Flew("reached run_encounter")
 
-    monkeypatch.setattr(encounters.simulation, "run_encounter", flew)
+    monkeypatch.setattr(encounters.core.loop, "run_encounter", flew)
 
 
 def _listing(root: Path) -> list[str]:
@@ -179,7 +180,7 @@ def test_every_drawn_card_is_validated_like_a_written_one():
 
 
 @pytest.mark.parametrize("ref", [*builtin_card_ids(), *[
-    str(p) for p in sorted((Path(encounters.simulation.__file__).parent / "field_cards").glob("*.toml"))]])
+    str(p) for p in sorted(field_cards_dir().glob("*.toml"))]])
 def test_shipped_cards_load_and_draw_inside_their_ranges(ref):
     card = load_card(ref)
     fields = _float_fields()
@@ -276,7 +277,7 @@ def test_negative_and_zero_flags_are_refused(argv, fragment, tmp_path, monkeypat
 
 
 def test_workers_zero_is_the_documented_in_process_engine():
-    from encounters import batch
+    from encounters.campaign import batch
 
     assert "--workers 0`` runs in the driver process" in batch.__doc__
 

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import pytest
 
-from encounters.cards import load_card
-from encounters.results import Outcome
-from encounters.simulation import run_encounter
+from encounters.core.cards import load_card
+from encounters.core.loop import run_encounter
+from encounters.core.results import Outcome
 from tests.unit.encounters.doubles import KinematicOwnshipDouble
 
 

@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from encounters.metrics import SeparationMetrics
-from encounters.results import EncounterResult, Outcome
+from encounters.core.metrics import SeparationMetrics
+from encounters.core.results import EncounterResult, Outcome
 
 
 def _fly(metrics: SeparationMetrics, miss: float, dz: float, closure: float = 20.0) -> None:

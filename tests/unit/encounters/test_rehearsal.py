@@ -7,16 +7,11 @@ import re
 
 import pytest
 
-from encounters import rehearsal
-from encounters.cards import load_card
-from encounters.errors import CardError
-from encounters.rehearsal import (
-    closure_rate_mps,
-    field_card_ids,
-    reaction_profile,
-    rehearse,
-    resolve_field_card,
-)
+from encounters.cli import rehearse as rehearse_cmd
+from encounters.core.cards import load_card
+from encounters.core.errors import CardError
+from encounters.flighttest.reaction import closure_rate_mps, reaction_profile
+from encounters.flighttest.rehearsal import field_card_ids, rehearse, resolve_field_card
 from tests.unit.encounters.run_double import RUN_FUNCTION
 
 
@@ -80,10 +75,10 @@ def test_rehearse_prints_go_no_go_and_writes_the_report(tmp_path):
 
 def test_cmd_rehearse_exit_code(tmp_path, capsys):
     parser = argparse.ArgumentParser()
-    rehearsal.add_parser(parser.add_subparsers(dest="command"))
+    rehearse_cmd.add_parser(parser.add_subparsers(dest="command"))
     args = parser.parse_args(["rehearse", "E4", "--runs", "3", "--workers", "0", "--out",
                               str(tmp_path), "--run-function", RUN_FUNCTION, "--no-progress",
                               "--set", "expect.min_separation_m=90"])
-    assert rehearsal.cmd_rehearse(args) == 1
+    assert rehearse_cmd.cmd_rehearse(args) == 1
     out = capsys.readouterr().out
     assert re.search(r"NO-GO +separation min >= 90 m", out) and "decision: NO-GO" in out

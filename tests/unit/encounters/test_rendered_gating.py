@@ -6,11 +6,12 @@ import math
 
 import numpy as np
 
-from encounters.perception.rendered import VIEW_MARGIN_RAD, camera_may_see
-from encounters.perception.surrogate import paper_camera_rig
+from encounters.core.perception.rendered import VIEW_MARGIN_RAD, camera_may_see
+from encounters.core.perception.rig import rig_cameras
+from renderer.rig import CameraRig
 from visafe.fusion.unprojection import rotation_ned_body
 
-RIG = paper_camera_rig()
+RIG = rig_cameras(CameraRig(t_body_cam_m=np.zeros(3)))
 LEVEL = rotation_ned_body(np.zeros(3))
 STILL = np.zeros(3)
 

@@ -12,8 +12,8 @@ from pathlib import Path
 
 import pytest
 
-from encounters.cards import load_card
-from encounters.store import STORE_FILE, ResultStore, StoreError, TaskInfo, TaskKey
+from encounters.campaign.store import STORE_FILE, ResultStore, StoreError, TaskInfo, TaskKey
+from encounters.core.cards import load_card
 from tests.unit.encounters.run_double import fake_run_encounter
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -101,7 +101,7 @@ def test_committed_rows_survive_kill_9_of_the_writer(tmp_path):
         import os, signal
         from pathlib import Path
         from tests.unit.encounters.test_store import INFO, _key, _result
-        from encounters.store import ResultStore
+        from encounters.campaign.store import ResultStore
         store = ResultStore.in_dir(Path({str(tmp_path)!r}))
         for i in range(5):
             store.record(_key(i), INFO, result=_result(i))
@@ -120,8 +120,8 @@ def test_committed_rows_survive_kill_9_of_the_writer(tmp_path):
 
 
 def test_one_driver_at_a_time(tmp_path):
-    from encounters.batch import BatchSpec, run_batch
-    from encounters.store import BatchLock
+    from encounters.campaign.batch import BatchSpec, run_batch
+    from encounters.campaign.store import BatchLock
     from tests.unit.encounters.run_double import RUN_FUNCTION
 
     with BatchLock(tmp_path):

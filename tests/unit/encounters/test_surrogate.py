@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from aircraft import AircraftState
-from encounters.perception.surrogate import (
+from encounters.core.perception.rig import rig_cameras
+from encounters.core.perception.surrogate import (
     PAPER_FOCAL_PX,
     DetectabilityAdjustment,
     IntruderTruth,
@@ -19,9 +20,9 @@ from encounters.perception.surrogate import (
     SurrogatePerception,
     SurrogateSensorModel,
     load_surrogate_model,
-    paper_camera_rig,
     write_surrogate_calibration,
 )
+from renderer.rig import CameraRig
 from visafe.fusion.unprojection import rotation_ned_body
 
 L_M = 1.76
@@ -38,7 +39,9 @@ def state(p, v=(0.0, 0.0, 0.0), yaw: float = 0.0) -> AircraftState:
 
 
 OWN = state((0.0, 0.0, -100.0), (10.0, 0.0, 0.0))
-SINGLE = paper_camera_rig(n_cameras=1, total_hfov_deg=60.0)  # one camera looking North
+SINGLE = rig_cameras(  # one camera looking North, mounted at the body origin
+    CameraRig(yaw_offsets_rad=np.zeros(1), active_cameras=(0,), t_body_cam_m=np.zeros(3))
+)
 
 
 def at_size(size_px: float, dz_m: float = -0.5) -> IntruderTruth:
@@ -85,7 +88,7 @@ def test_horizon_and_weather_lower_the_probability() -> None:
     assert abs(haze - m.probability_of_track(7.0, weather="haze")) < 0.05
     assert below < above - 0.3 and haze < above - 0.3
     # Every preset of the cards is known and none is easier than clear noon.
-    from encounters.cards import WEATHERS
+    from encounters.core.cards import WEATHERS
 
     assert set(m.weather_names) == set(WEATHERS)
     for w in WEATHERS:
@@ -98,7 +101,7 @@ def test_noise_statistics_and_geometry() -> None:
     """Centre noise 1 px per axis about the true projection, log-range noise 0.1 about the
     true range, box diagonal f l / r."""
     m = replace(SurrogateSensorModel(), false_alarms_per_frame=0.0)
-    rig = paper_camera_rig()
+    rig = rig_cameras(CameraRig(t_body_cam_m=np.zeros(3)))
     sp = SurrogatePerception(rig, m, active_camera_ids=(3,))
     intr = [IntruderTruth(state((150.0, 40.0, -108.0)), L_M)]
     rng = np.random.default_rng(3)
@@ -108,7 +111,8 @@ def test_noise_statistics_and_geometry() -> None:
     p_cam = rig[3].R_body_cam.T @ (
         rotation_ned_body(own.euler_rad).T @ (intr[0].state.p_ned - own.p_ned)
     )
-    uv = PAPER_FOCAL_PX * p_cam[:2] / p_cam[2] + np.array([612.0, 512.0])
+    centre_px = np.array([(1224 - 1) / 2, (1024 - 1) / 2])  # OpenCV: pixel centres at integers
+    uv = PAPER_FOCAL_PX * p_cam[:2] / p_cam[2] + centre_px
     assert np.allclose(view.center_px, uv) and view.above_horizon is True
     centers, logr = [], []
     for k in range(3000):
@@ -124,7 +128,7 @@ def test_noise_statistics_and_geometry() -> None:
 
 def test_false_alarm_rate_and_ids() -> None:
     m = replace(SurrogateSensorModel(), false_alarms_per_frame=0.2)
-    sp = SurrogatePerception(paper_camera_rig(), m, active_camera_ids=(2, 3))
+    sp = SurrogatePerception(rig_cameras(CameraRig(t_body_cam_m=np.zeros(3))), m, active_camera_ids=(2, 3))
     rng = np.random.default_rng(4)
     fas = [it for k in range(5000) for it in sp.capture(OWN, [], rng, k * 0.125)]
     assert abs(len(fas) - 0.2 * 2 * 5000) < 4 * math.sqrt(0.2 * 2 * 5000)
@@ -171,7 +175,7 @@ def test_latency(latency_s: float) -> None:
 
 
 def test_rig_covers_220_degrees() -> None:
-    rig = paper_camera_rig()
+    rig = rig_cameras(CameraRig(t_body_cam_m=np.zeros(3)))
     assert len(rig) == 6 and all(c.fx_px == PAPER_FOCAL_PX for c in rig)
     yaws = [math.degrees(math.atan2(c.R_body_cam[1, 2], c.R_body_cam[0, 2])) for c in rig]
     assert np.allclose(yaws, np.linspace(-81.8, 81.8, 6), atol=0.05)
@@ -237,13 +241,13 @@ def test_bad_parameters_raise_with_the_key() -> None:
     with pytest.raises(SurrogateCalibrationError, match="scale_px"):
         SurrogateSensorModel(scale_px=0.0)
     with pytest.raises(SurrogateCalibrationError, match="active_camera_ids: 9"):
-        SurrogatePerception(paper_camera_rig(), active_camera_ids=(9,))
+        SurrogatePerception(rig_cameras(CameraRig(t_body_cam_m=np.zeros(3))), active_camera_ids=(9,))
 
 
 def test_noise_free_surrogate_through_fusion_matches_truth_mode() -> None:
     """With the noise, misses, false alarms and latency switched off, the fused estimate
     equals the ``truth`` perception mode's exact relative state (same conventions)."""
-    from encounters.perception.truth import relative_estimate
+    from encounters.core.perception.truth import relative_estimate
     from visafe.fusion import MultiViewTracker
     from visafe.types import Odometry
 
@@ -256,7 +260,7 @@ def test_noise_free_surrogate_through_fusion_matches_truth_mode() -> None:
         false_alarms_per_frame=0.0,
         latency_s=0.0,
     )
-    rig = paper_camera_rig()
+    rig = rig_cameras(CameraRig(t_body_cam_m=np.zeros(3)))
     sp = SurrogatePerception(rig, exact, active_camera_ids=(2, 3))
     tracker = MultiViewTracker([rig[2], rig[3]], exact.fusion_noise())
     rng = np.random.default_rng(0)

@@ -1,4 +1,4 @@
-"""Surrogate perception against the rendered detector (issue 7): probability of track per size.
+"""Surrogate perception against the rendered detector (DESIGN.md section 6): probability of track per size.
 
 The calibration file written by ``visafe-sim eval-detector`` holds, under
 ``fit.measured_p_track``, every evaluation frame that counts for the probability of track
@@ -22,7 +22,8 @@ import numpy as np
 import pytest
 
 from aircraft import AircraftState
-from encounters.perception.surrogate import (
+from encounters.core.perception.rig import rig_cameras
+from encounters.core.perception.surrogate import (
     CALIBRATION_PATH,
     PAPER_FOCAL_PX,
     IntruderTruth,
@@ -30,8 +31,8 @@ from encounters.perception.surrogate import (
     SurrogatePerception,
     TrackProbabilityTable,
     load_surrogate_model,
-    paper_camera_rig,
 )
+from renderer.rig import CameraRig
 
 TOLERANCE = 0.05
 MIN_FRAMES = 30
@@ -39,7 +40,9 @@ REPLICAS = 400
 L_M = 1.76
 OWN = AircraftState(0.0, np.array([0.0, 0.0, -100.0]), np.array([10.0, 0.0, 0.0]),
                     np.zeros(3), np.zeros(3))
-CAMERA = paper_camera_rig(n_cameras=1, total_hfov_deg=60.0)  # one camera looking North
+CAMERA = rig_cameras(  # one camera looking North, mounted at the body origin
+    CameraRig(yaw_offsets_rad=np.zeros(1), active_cameras=(0,), t_body_cam_m=np.zeros(3))
+)
 
 
 def _intruder(size_px: float, above: bool) -> IntruderTruth:

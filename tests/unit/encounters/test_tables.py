@@ -9,9 +9,8 @@ import io
 import numpy as np
 import pytest
 
-from encounters.cards import load_card
-from encounters.store import RunRecord, TaskInfo, TaskKey
-from encounters.tables import (
+from encounters.campaign.store import RunRecord, TaskInfo, TaskKey
+from encounters.campaign.tables import (
     CSV_COLUMNS,
     clopper_pearson,
     compute_tables,
@@ -21,6 +20,7 @@ from encounters.tables import (
     paper_reference,
     to_csv,
 )
+from encounters.core.cards import load_card
 from tests.unit.encounters.run_double import fake_run_encounter
 
 

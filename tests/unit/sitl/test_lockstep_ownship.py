@@ -13,8 +13,8 @@ import pytest
 
 from aircraft.geodesy import Site
 from aircraft.wind import CALM
-from encounters.autopilots import AUTOPILOTS, ownship_factory
-from encounters.errors import VisafeSimError
+from encounters.core.autopilots import AUTOPILOTS, ownship_factory
+from encounters.core.errors import VisafeSimError
 from sitl.ardupilot.process import SitlConfig, SitlHome, netns_available
 from sitl.lockstep import PHYSICS_RATE_HZ, PROJECT_PARAMS, LockstepError, LockstepPhysics
 from sitl.lockstep.physics import json_port, open_physics_socket

@@ -17,7 +17,7 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from encounters.cli import main
-from encounters.trajectory_log import read_parquet
+from encounters.core.trajectory_log import read_parquet
 from sitl.ardupilot.adapter import AdapterTimeouts, DroneKitAdapter, LinkCounters
 from tests.unit.encounters.doubles import KinematicOwnshipDouble
 
@@ -91,7 +91,7 @@ def test_fault_mid_run_prints_its_message_and_the_time_simulated(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
         capsys: pytest.CaptureFixture[str]) -> None:
     """The summary once printed the card's full duration and no word of the fault."""
-    import encounters.autopilots as autopilots
+    import encounters.core.autopilots as autopilots
 
     def factory(*_args: object, **_kw: object):
         return lambda card, seeds: KinematicOwnshipDouble(fail_at_tick=600 * 7 + 5)

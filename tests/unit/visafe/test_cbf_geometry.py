@@ -199,7 +199,7 @@ def test_barrier_sign_convention():
 
 
 # ---------------------------------------------------------------------------------------
-# The paper's printed signs. DESIGN.md section 5 and issue 4 name the slips: the b term /
+# The paper's printed signs. DESIGN.md section 5 names the slips: the b term /
 # the sign of d_dot, and the North component of the intruder velocity. Each variant below
 # flips one of those signs exactly where the printed equations differ from the geometry;
 # each must FAIL the same finite-difference checks the corrected equations pass.

@@ -35,13 +35,14 @@ import numpy as np
 import pytest
 
 from aircraft import AircraftState
-from encounters.perception.surrogate import (
+from encounters.core.perception.rig import rig_cameras
+from encounters.core.perception.surrogate import (
     PAPER_ACTIVE_CAMERA_IDS,
     IntruderTruth,
     SurrogatePerception,
     SurrogateSensorModel,
-    paper_camera_rig,
 )
+from renderer.rig import CameraRig
 from visafe.fusion import MultiViewTracker
 from visafe.types import ImageTrack, IntruderEstimate, Odometry
 
@@ -112,7 +113,7 @@ def fly(
     truth = scenario.truth if isinstance(scenario, Scenario) else scenario
     duration = scenario.duration_s if isinstance(scenario, Scenario) else duration_s
     assert duration is not None
-    rig = paper_camera_rig()
+    rig = rig_cameras(CameraRig(t_body_cam_m=np.zeros(3)))
     model = model if model is not None else SurrogateSensorModel()
     perception = SurrogatePerception(rig, model, active_camera_ids=camera_ids)
     tracker = MultiViewTracker([rig[c] for c in camera_ids], model.fusion_noise())
@@ -250,7 +251,7 @@ def test_azimuth_wraps_through_south() -> None:
 def test_detection_gap_keeps_the_track() -> None:
     """The detector misses the intruder for 1 s (both cameras): the confirmed track coasts
     and picks the intruder up again (no second track)."""
-    rig = paper_camera_rig()
+    rig = rig_cameras(CameraRig(t_body_cam_m=np.zeros(3)))
     model = SurrogateSensorModel()
     perception = SurrogatePerception(rig, model, active_camera_ids=PAPER_ACTIVE_CAMERA_IDS)
     tracker = MultiViewTracker([rig[c] for c in PAPER_ACTIVE_CAMERA_IDS], model.fusion_noise())
@@ -308,7 +309,7 @@ def test_turning_banked_ownship() -> None:
     assert err["az"] < 3e-3, err
     assert err["range_rel"] < 0.08, err
 
-    rig = paper_camera_rig()
+    rig = rig_cameras(CameraRig(t_body_cam_m=np.zeros(3)))
     cams = [rig[c] for c in PAPER_ACTIVE_CAMERA_IDS]
     latest_only = MultiViewTracker(cams, odometry_history_s=0.0)
     replay = []
@@ -338,7 +339,7 @@ def test_turning_banked_ownship() -> None:
 def _false_alarm_hour(rate_per_frame: float, seed: int) -> tuple[int, int, int]:
     """One hour at 24 Hz with two cameras and only false alarms: (false image tracks,
     tracks started, tracks ever confirmed)."""
-    rig = paper_camera_rig()
+    rig = rig_cameras(CameraRig(t_body_cam_m=np.zeros(3)))
     model = replace(SurrogateSensorModel(), false_alarms_per_frame=rate_per_frame)
     perception = SurrogatePerception(rig, model, active_camera_ids=PAPER_ACTIVE_CAMERA_IDS)
     tracker = MultiViewTracker([rig[c] for c in PAPER_ACTIVE_CAMERA_IDS], model.fusion_noise())

@@ -1,0 +1,71 @@
+"""``visafe-sim``: the one console script, with subcommands, one module each.
+
+``visafe-sim NAME`` lives in ``encounters/cli/NAME.py`` (dashes as underscores): each module has
+``add_parser(subparsers)`` and ``cmd_NAME(args) -> exit code``; options shared by several
+subcommands are in :mod:`encounters.cli.options`. This module only builds the parser and
+dispatches.
+
+Configuration merges the defaults, then the card, then ``--set key=value`` overrides (values
+parsed as TOML literals; a bare word is taken as a string). Every user error prints one line
+``visafe-sim: error: ...`` and exits with code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from aircraft.base import AircraftError
+from encounters.cli import (
+    batch,
+    cards,
+    check,
+    eval_detector,
+    rehearse,
+    render,
+    report,
+    run,
+    train_detector,
+)
+from encounters.core.errors import VisafeSimError
+
+EXIT_USAGE = 2
+
+# subcommand -> its module, in the order of ``visafe-sim --help``
+SUBCOMMANDS = {"cards": cards, "run": run, "render": render, "batch": batch, "report": report,
+               "rehearse": rehearse, "check": check, "train-detector": train_detector,
+               "eval-detector": eval_detector}
+# subcommand -> its cmd_NAME function (dashes as underscores)
+COMMANDS = {name: getattr(module, "cmd_" + name.replace("-", "_"))
+            for name, module in SUBCOMMANDS.items()}
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that reports usage errors as one line and exit code 2."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        sys.stderr.write(f"visafe-sim: error: {message}\n")
+        raise SystemExit(EXIT_USAGE)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of every subcommand."""
+    parser = _Parser(prog="visafe-sim", description="ViSafe mid-air encounter simulator")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    for module in SUBCOMMANDS.values():
+        module.add_parser(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``visafe-sim`` console script."""
+    args = build_parser().parse_args(argv)
+    try:
+        return COMMANDS[args.command](args)
+    except (VisafeSimError, AircraftError) as exc:
+        sys.stderr.write(f"visafe-sim: error: {exc}\n")
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        sys.stderr.write("visafe-sim: interrupted\n")
+        return 130

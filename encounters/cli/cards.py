@@ -1,0 +1,23 @@
+"""``visafe-sim cards``: list the built-in encounter cards."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    """Register ``cards``."""
+    subparsers.add_parser("cards", help="list the built-in encounter cards")
+
+
+def cmd_cards(args: argparse.Namespace) -> int:
+    """List the built-in cards."""
+    from encounters.core.cards import builtin_card_ids, load_card
+
+    print(f"{'id':<10} {'intruder':<11} {'geometry':<9} {'horizon':<7} {'runs':>5}  title")
+    for card_id in builtin_card_ids():
+        card = load_card(card_id)
+        i = card.intruder
+        print(f"{card.id:<10} {i.platform + ' ' + format(i.speed_mps, 'g'):<11} {i.geometry:<9} "
+              f"{i.horizon:<7} {card.runs:>5}  {card.title}")
+    return 0

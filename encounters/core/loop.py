@@ -1,0 +1,343 @@
+"""The multi-rate closed loop of one encounter on the integer 600 Hz tick (DESIGN.md section 4).
+
+Every rate is a whole number of ticks (physics 5, control 12, fusion 25, perception 75 at the
+defaults). Within one tick the order is: perception (truth sampled now, delivered after the
+card's latency), fusion, control (nominal PD -> CBF-QP when the policy is ``visafe`` ->
+setpoint to the ownship, log row), physics (intruder step, ownship advanced to the next
+physics tick, metrics from the truth at the new time).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+import aircraft
+from aircraft import AircraftState
+from encounters.core.cards import TICK_HZ, Card
+from encounters.core.errors import VisafeSimError
+from encounters.core.geometry import InitialConditions, initial_conditions
+from encounters.core.metrics import SeparationMetrics
+from encounters.core.perception.pipeline import build_pipeline
+from encounters.core.results import EncounterResult, Outcome
+from encounters.core.seeding import RunSeeds, randomise, run_seeds
+from encounters.core.trajectory_log import TrajectoryLog
+from sitl.ownship import Ownship, OwnshipFault, OwnshipOdometry, VelocitySetpoint
+from visafe.control import (
+    ActuationLimits,
+    CBFParams,
+    NominalController,
+    SafetyFilter,
+    SetpointConverter,
+)
+from visafe.types import IntruderEstimate, Odometry
+
+POLICIES = ("nominal", "visafe")
+
+OwnshipFactory = Callable[[Card, RunSeeds], Ownship]
+FrameObserver = Callable[[float, AircraftState, list[AircraftState]], None]
+
+
+
+@dataclass(frozen=True)
+class EncounterRun:
+    """One finished run: its result, its log and the card actually flown (randomised).
+
+    Attributes:
+        result: the per-run metrics and outcome.
+        log: the trajectory log (one row per control tick).
+        card: the randomised card of this run.
+        initial: the initial conditions drawn for it.
+        wall_time_s: wall-clock time of the run, s (not part of the deterministic result).
+        solve_times_s: (n,) the CBF-QP solve times of the run, s (empty for nominal).
+        perception: the run's perception pipeline (the rendered one keeps its frames).
+        link_stats: the autopilot link's counters (MAVLink packets received, lost and
+            corrupted, ...) for an ownship that has a link (SITL), else None; wall-clock
+            dependent, so kept out of the deterministic result.
+    """
+
+    result: EncounterResult
+    log: TrajectoryLog
+    card: Card
+    initial: InitialConditions
+    wall_time_s: float
+    solve_times_s: np.ndarray
+    perception: object = None
+    link_stats: dict[str, int] | None = None
+
+
+def embedded_ownship(card: Card, seeds: RunSeeds) -> Ownship:
+    """The default autopilot: the in-process ArduCopter-like GUIDED model of the X6."""
+    from sitl.embedded import EmbeddedOwnship
+
+    return EmbeddedOwnship(
+        site=site_of(card),
+        wind=wind_of(card),
+        physics_period_ticks=card.period_ticks(card.rates.physics_hz),
+        turbulence_seed=seeds.ownship_turbulence_seed,
+    )
+
+
+def site_of(card: Card) -> aircraft.Site:
+    """The card's site as the NED origin."""
+    s = card.site
+    return aircraft.Site(s.name, s.lat_deg, s.lon_deg, s.alt_m)
+
+
+def wind_of(card: Card) -> aircraft.Wind:
+    """The card's wind."""
+    e = card.environment
+    return aircraft.Wind(e.wind_from_deg, e.wind_speed_mps, e.turbulence_mps)
+
+
+def actuation_limits(card: Card) -> ActuationLimits:
+    """The CBF's actuation box from the card's controller section."""
+    c = card.controller
+    return ActuationLimits(
+        v_dot_min_mps2=-c.v_dot_max_mps2,
+        v_dot_max_mps2=c.v_dot_max_mps2,
+        chi_dot_max_rad_s=math.radians(c.chi_dot_max_deg_s),
+        a_lat_max_mps2=c.a_lat_max_mps2,
+        v_min_mps=c.v_min_mps,
+        v_max_mps=c.v_max_mps,
+    )
+
+
+def _make_filter(card: Card, limits: ActuationLimits) -> object:
+    cbf = card.cbf
+    params = CBFParams(k=cbf.k, c=cbf.c, n=cbf.n, lam=cbf.lam, d_thr_m=cbf.d_thr_m)
+    return SafetyFilter(params, limits, slack_weight=cbf.slack_weight)
+
+
+def _odometry(o: OwnshipOdometry) -> Odometry:
+    return Odometry(o.time_s, o.p_ned, o.v_ned, o.euler_rad, o.omega_body)
+
+
+def _own_state(o: OwnshipOdometry) -> AircraftState:
+    return AircraftState(o.time_s, o.p_ned, o.v_ned, o.euler_rad, o.omega_body)
+
+
+def _link_stats(ownship: Ownship) -> dict[str, int] | None:
+    """The ownship's link counters (``link_stats()``, SITL ownships), None if it has none."""
+    stats = getattr(ownship, "link_stats", None)
+    if not callable(stats):
+        return None
+    value = stats()
+    return dict(value) if value is not None else None
+
+
+def _event_ticks(end_tick: int, periods: tuple[int, ...]) -> list[int]:
+    """Every tick in [0, end_tick) at which at least one of the rates has an event, sorted."""
+    ticks: set[int] = set()
+    for period in periods:
+        ticks.update(range(0, end_tick, period))
+    return sorted(ticks)
+
+
+def run_encounter(
+    card: Card,
+    policy: str = "nominal",
+    run_index: int = 0,
+    seed: int | None = None,
+    ownship_factory: OwnshipFactory | None = None,
+    on_frame: FrameObserver | None = None,
+) -> EncounterRun:
+    """Fly one encounter of ``card`` (randomised with run ``run_index`` of ``seed``).
+
+    Args:
+        card: the encounter card (not yet randomised).
+        policy: "nominal" (PD on the route) or "visafe" (PD filtered by the CBF-QP).
+        run_index: index of the run within the card's batch (the SeedSequence spawn key).
+        seed: the card seed to use (default: ``card.seed``).
+        ownship_factory: builds the autopilot (default: the embedded model).
+        on_frame: called at every perception tick with (time_s, ownship truth, intruder
+            truths), e.g. to record the states a video is rendered from.
+    """
+    if policy not in POLICIES:
+        raise VisafeSimError(f"unknown policy {policy!r}; allowed: {', '.join(POLICIES)}")
+    wall_start = time.perf_counter()
+    seeds = run_seeds(card.seed if seed is None else seed, run_index)
+    flown = randomise(card, seeds.randomise)
+    ic = initial_conditions(flown)
+    limits = actuation_limits(flown)
+    safety_filter = _make_filter(flown, limits) if policy == "visafe" else None
+
+    rates = flown.rates
+    physics_p = flown.period_ticks(rates.physics_hz)
+    control_p = flown.period_ticks(rates.control_hz)
+    fusion_p = flown.period_ticks(rates.fusion_hz)
+    perception_p = flown.period_ticks(rates.perception_hz)
+    latency_ticks = round(rates.perception_latency_s * TICK_HZ)
+    end_tick = round(ic.duration_s * TICK_HZ)
+    end_tick -= end_tick % physics_p
+
+    site, wind = site_of(flown), wind_of(flown)
+    intruder = aircraft.load(flown.intruder.platform, site, wind, physics_p / TICK_HZ,
+                             seeds.intruder_turbulence_seed)
+    intruder.reset(ic.p_int_ned, ic.v_int_ned, ic.chi_int_rad)
+    intruder_altitude_m = float(-ic.p_int_ned[2])
+    intruder.command_course(ic.chi_int_rad, flown.intruder.speed_mps, intruder_altitude_m)
+    window_m = flown.thresholds.encounter_window_m or intruder.dimensions.reliable_detection_range_m
+    perception = build_pipeline(flown, intruder.dimensions, seeds.perception, latency_ticks)
+
+    nominal = NominalController(
+        ic.chi_own_rad, flown.ownship.speed_mps, limits,
+        kp_v=flown.controller.kp_v, kd_v=flown.controller.kd_v,
+        kp_chi=flown.controller.kp_chi, kd_chi=flown.controller.kd_chi,
+        p_route_ne=ic.p_own_ned[:2], lookahead_m=flown.controller.lookahead_m,
+    )
+    converter = SetpointConverter(control_p / TICK_HZ, basis=flown.controller.setpoint_basis,
+                                  limits=limits, z_ref_m=float(ic.p_own_ned[2]))
+    converter.reset(flown.ownship.speed_mps, ic.chi_own_rad)
+    metrics = SeparationMetrics(flown.thresholds.nmac_horizontal_m,
+                                flown.thresholds.nmac_vertical_m, window_m)
+    log = TrajectoryLog()
+    estimates: list[IntruderEstimate] = []
+    solve_times: list[float] = []
+    active_steps = control_steps = infeasible_steps = clips = 0
+    fail_safe_steps = 0  # control steps on the safety filter's fail-safe command
+    h_max = -math.inf
+    outcome_override: Outcome | None = None
+    message = ""
+    nan = math.nan
+
+    ownship = (ownship_factory or embedded_ownship)(flown, seeds)
+    autopilot = ownship.autopilot_version
+    simulated_tick = 0  # the last tick the ownship and the metrics reached
+    try:
+        ownship.reset(ic.p_own_ned, ic.v_own_ned, ic.chi_own_rad, 0)
+        own = ownship.odometry()
+        # the intruder's truth: plain floats every physics tick (metrics, log); the
+        # AircraftState only where perception needs one (it costs ~10 us to build)
+        int_floats = intruder.read_state_floats()
+        int_state: AircraftState | None = None
+        odo: Odometry | None = None
+        metrics.update(0.0, own.p_ned.tolist(), own.v_ned.tolist(), int_floats[0:3],
+                       int_floats[3:6])
+        for tick in _event_ticks(end_tick, (perception_p, fusion_p, control_p, physics_p)):
+            t = tick / TICK_HZ
+            if tick % perception_p == 0:
+                if int_state is None:
+                    int_state = intruder.state()
+                own_truth = _own_state(own)
+                perception.sense(tick, t, own_truth, [int_state])
+                if on_frame is not None:
+                    on_frame(t, own_truth, [int_state])
+            if tick % fusion_p == 0:
+                odo = odo or _odometry(own)
+                estimates = perception.estimates(tick, t, odo)
+            if tick % control_p == 0:
+                odo = odo or _odometry(own)
+                u_nom = nominal.command(odo)
+                h = bound = slack = nan
+                active = fail_safe = False
+                if safety_filter is not None:
+                    certified = safety_filter.certify(estimates, odo, u_nom)
+                    u_safe = np.asarray(certified.u_safe, dtype=float)
+                    if estimates:
+                        h = max(certified.h.tolist(), default=nan)
+                        bound = max(certified.cbf_bound.tolist(), default=nan)
+                        slack = max(certified.slack.tolist(), default=0.0)
+                        h_max = max(h_max, h)
+                        solve_times.append(float(certified.solve_time_s))
+                    active = bool(certified.active)
+                    active_steps += active
+                    infeasible_steps += not certified.feasible
+                    fail_safe = certified.status.startswith("fail_safe:")
+                    fail_safe_steps += fail_safe
+                else:
+                    u_safe = u_nom
+                control_steps += 1
+                command = converter.convert(u_safe, odo)
+                result = ownship.send_setpoint(
+                    VelocitySetpoint(command.v_ned, command.yaw_rate_rad_s), tick)
+                clips += bool(getattr(result, "clipped", False))
+                est = estimates[0] if estimates else None
+                own_p, own_v = own.p_ned.tolist(), own.v_ned.tolist()
+                rel_n, rel_e = int_floats[0] - own_p[0], int_floats[1] - own_p[1]
+                d_true = math.hypot(rel_n, rel_e)
+                d_dot_true = (rel_n * (int_floats[3] - own_v[0])
+                              + rel_e * (int_floats[4] - own_v[1])) / max(d_true, 1e-9)
+                log.append((
+                    t, *own_p, *own_v, *own.euler_rad.tolist(),
+                    *int_floats[0:6], int_floats[8],
+                    d_true, d_dot_true,
+                    float(est is not None),
+                    est.d_m if est else nan, est.theta_rad if est else nan,
+                    est.d_dot_mps if est else nan, est.theta_dot_rad_s if est else nan,
+                    float(u_nom[0]), float(u_nom[1]), float(u_safe[0]), float(u_safe[1]),
+                    h, bound, float(active), slack, float(fail_safe),
+                    *command.v_ned, command.yaw_rate_rad_s,
+                ))
+            if tick % physics_p == 0:
+                intruder.step()
+                ownship.advance_to(tick + physics_p)
+                own = ownship.odometry()
+                odo = None
+                int_floats = intruder.read_state_floats()
+                int_state = None
+                metrics.update((tick + physics_p) / TICK_HZ, own.p_ned.tolist(),
+                               own.v_ned.tolist(), int_floats[0:3], int_floats[3:6])
+                simulated_tick = tick + physics_p
+    except OwnshipFault as fault:
+        outcome_override = Outcome.AUTOPILOT_FAULT
+        message = f"{fault.kind.value}: {fault}"
+    finally:
+        autopilot = ownship.autopilot_version  # a SITL knows its version once connected
+        ownship.close()
+        link_stats = _link_stats(ownship)
+        close = getattr(perception, "close", None)
+        if close is not None:
+            close()
+
+    summary = metrics.summary()
+    d_thr = flown.cbf.d_thr_m
+    loss = summary.separation_min_m < d_thr
+    if outcome_override is not None:
+        outcome = outcome_override
+    elif summary.nmac:
+        outcome = Outcome.NMAC
+    elif loss:
+        outcome = Outcome.LOSS_OF_SEPARATION
+    elif infeasible_steps:
+        outcome = Outcome.INFEASIBLE
+    elif summary.closing_at_end:
+        outcome = Outcome.TIMEOUT
+    else:
+        outcome = Outcome.CLEAR
+    result = EncounterResult(
+        card_id=card.id,
+        run_index=run_index,
+        seed=seeds.seed,
+        policy=policy,
+        perception=flown.perception.mode,
+        autopilot=autopilot,
+        outcome=outcome,
+        separation_min_m=summary.separation_min_m,
+        t_cpa_s=summary.t_cpa_s,
+        vertical_separation_at_cpa_m=summary.vertical_separation_at_cpa_m,
+        p_own_cpa_ned=summary.p_own_cpa_ned,
+        p_int_cpa_ned=summary.p_int_cpa_ned,
+        nmac=summary.nmac,
+        loss_of_separation=loss,
+        hroc_mps=summary.hroc_mps,
+        d_thr_m=d_thr,
+        nmac_horizontal_m=flown.thresholds.nmac_horizontal_m,
+        nmac_vertical_m=flown.thresholds.nmac_vertical_m,
+        encounter_window_m=window_m,
+        miss_distance_nominal_m=ic.miss_distance_m,
+        t_cpa_nominal_s=ic.t_cpa_s,
+        duration_s=simulated_tick / TICK_HZ,
+        cbf_active_fraction=active_steps / control_steps if control_steps else 0.0,
+        qp_infeasible_steps=infeasible_steps,
+        h_max=h_max if math.isfinite(h_max) else None,
+        setpoint_clips=clips,
+        message=message,
+        fail_safe_steps=fail_safe_steps,
+    )
+    return EncounterRun(result, log, flown, ic, time.perf_counter() - wall_start,
+                        np.asarray(solve_times), perception, link_stats)

@@ -1,0 +1,108 @@
+"""Perception pipelines of the loop: what turns the truth into the estimates the CBF sees.
+
+Every pipeline is called at two rates: ``sense`` at each perception tick (the cameras'
+frame time: truth sampled now, released after the card's ``perception_latency_s``), and
+``estimates`` at each fusion tick (the confirmed estimates the controller may use).
+
+- ``truth``: exact relative states (:mod:`encounters.core.perception.truth`), no fusion.
+- ``surrogate``: image tracks drawn from the calibrated sensor model, fused by the onboard
+  :class:`visafe.fusion.MultiViewTracker`, exactly as detector output would be. The loop's
+  latency is the card's ``rates.perception_latency_s``; the sensor model's own latency is not
+  added on top.
+- ``rendered``: see :mod:`encounters.core.perception.rendered` (renderer + detector + fusion).
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import aircraft
+from aircraft import AircraftState
+from encounters.core.cards import Card
+from encounters.core.perception.delay import Delayed
+from encounters.core.perception.rig import camera_models
+from encounters.core.perception.surrogate import (
+    IntruderTruth,
+    SurrogatePerception,
+    load_surrogate_model,
+)
+from encounters.core.perception.truth import TruthPerception
+from visafe.fusion import MultiViewTracker
+from visafe.types import ImageTrack, IntruderEstimate, Odometry
+
+
+class PerceptionPipeline(Protocol):
+    """Truth in, confirmed estimates out (see the module docstring)."""
+
+    def sense(self, tick: int, time_s: float, own: AircraftState,
+              intruders: list[AircraftState]) -> None:
+        """Take one camera frame's worth of observations at a perception tick."""
+        ...
+
+    def estimates(self, tick: int, time_s: float, odometry: Odometry) -> list[IntruderEstimate]:
+        """The confirmed estimates available to the controller at a fusion tick."""
+        ...
+
+
+class TruthPipeline:
+    """``truth`` mode: exact estimates, held between perception frames."""
+
+    def __init__(self, max_range_m: float, latency_ticks: int) -> None:
+        self._truth = TruthPerception(max_range_m)
+        self._delayed = Delayed(latency_ticks)
+        self._latest: list[IntruderEstimate] = []
+
+    def sense(self, tick: int, time_s: float, own: AircraftState,
+              intruders: list[AircraftState]) -> None:
+        """Sample the exact estimates now; they are released after the latency."""
+        self._delayed.push(tick, self._truth.estimates(own, intruders, time_s))
+
+    def estimates(self, tick: int, time_s: float, odometry: Odometry) -> list[IntruderEstimate]:
+        """The newest released sample (held between perception frames)."""
+        for batch in self._delayed.pop_due(tick):
+            self._latest = batch  # type: ignore[assignment]
+        return self._latest
+
+
+class SurrogatePipeline:
+    """``surrogate`` mode: sensor-model image tracks -> onboard multi-view fusion."""
+
+    def __init__(self, card: Card, frontal_diagonal_m: float, rng, latency_ticks: int) -> None:  # noqa: ANN001
+        model = load_surrogate_model()
+        rig = camera_models(card)
+        cameras = [rig[c] for c in card.perception.cameras]
+        self._sensor = SurrogatePerception(rig, model, weather=card.environment.weather,
+                                           active_camera_ids=card.perception.cameras,
+                                           frame_rate_hz=card.rates.perception_hz)
+        self._tracker = MultiViewTracker(cameras, model.fusion_noise(),
+                                         frame_period_s=1.0 / card.rates.perception_hz)
+        self._rng = rng
+        self._frontal_diagonal_m = frontal_diagonal_m
+        self._delayed = Delayed(latency_ticks)
+
+    def sense(self, tick: int, time_s: float, own: AircraftState,
+              intruders: list[AircraftState]) -> None:
+        """Draw one frame of image tracks from the sensor model."""
+        truths = [IntruderTruth(s, self._frontal_diagonal_m) for s in intruders]
+        self._delayed.push(tick, self._sensor.capture(own, truths, self._rng, time_s))
+
+    def estimates(self, tick: int, time_s: float, odometry: Odometry) -> list[IntruderEstimate]:
+        """Fuse the image tracks released by now; return the confirmed tracks."""
+        arrived: list[ImageTrack] = []
+        for batch in self._delayed.pop_due(tick):
+            arrived.extend(batch)  # type: ignore[arg-type]
+        return [e for e in self._tracker.update(arrived, odometry, time_s) if e.confirmed]
+
+
+def build_pipeline(card: Card, intruder_dimensions: aircraft.AirframeDimensions,
+                   rng, latency_ticks: int) -> PerceptionPipeline:  # noqa: ANN001
+    """The card's perception mode as a pipeline."""
+    mode = card.perception.mode
+    if mode == "truth":
+        max_range = card.perception.max_range_m or intruder_dimensions.reliable_detection_range_m
+        return TruthPipeline(max_range, latency_ticks)
+    if mode == "surrogate":
+        return SurrogatePipeline(card, intruder_dimensions.frontal_diagonal_m, rng, latency_ticks)
+    from encounters.core.perception.rendered import RenderedPipeline
+
+    return RenderedPipeline(card, rng, latency_ticks)
