@@ -185,6 +185,25 @@ def _certified(**fields: object) -> CertifiedCommand:
     return obj
 
 
+def _without_rows(u_safe: np.ndarray, u_nom: np.ndarray, active: bool, status: str) -> CertifiedCommand:
+    """The answer of a tick with no CBF row: u_safe (2,) as given, nothing solved."""
+    return _certified(
+        u_safe=u_safe,
+        u_nom=u_nom,
+        track_ids=(),
+        h=_EMPTY,
+        h_max=math.nan,
+        cbf_row=_EMPTY_ROWS,
+        cbf_bound=_EMPTY,
+        margin=_EMPTY,
+        slack=_EMPTY,
+        active=active,
+        feasible=True,
+        solve_time_s=0.0,
+        status=status,
+    )
+
+
 def _csc_with_pattern(
     rows: np.ndarray, cols: np.ndarray, shape: tuple[int, int]
 ) -> tuple[sp.csc_matrix, np.ndarray]:
@@ -407,21 +426,8 @@ class SafetyFilter:
         if fail:
             return self._fail_safe(rows, u_nom, (lo, hi, -w, w), fail)
         if not rows:
-            return _certified(
-                u_safe=np.array([min(max(u0, lo), hi), min(max(u1, -w), w)]),
-                u_nom=u_nom,
-                track_ids=(),
-                h=_EMPTY,
-                h_max=math.nan,
-                cbf_row=_EMPTY_ROWS,
-                cbf_bound=_EMPTY,
-                margin=_EMPTY,
-                slack=_EMPTY,
-                active=False,
-                feasible=True,
-                solve_time_s=0.0,
-                status="no_intruder",
-            )
+            u_safe = np.array([min(max(u0, lo), hi), min(max(u1, -w), w)])
+            return _without_rows(u_safe, u_nom, active=False, status="no_intruder")
         return self._filter(rows, u_nom, (lo, hi, -w, w))
 
     def _fail_safe(
@@ -439,21 +445,7 @@ class SafetyFilter:
         """
         target = np.array([box[0], 0.0])
         if not rows:
-            return _certified(
-                u_safe=target,
-                u_nom=u_nom,
-                track_ids=(),
-                h=_EMPTY,
-                h_max=math.nan,
-                cbf_row=_EMPTY_ROWS,
-                cbf_bound=_EMPTY,
-                margin=_EMPTY,
-                slack=_EMPTY,
-                active=True,
-                feasible=True,
-                solve_time_s=0.0,
-                status=status,
-            )
+            return _without_rows(target, u_nom, active=True, status=status)
         res = self._filter(rows, target, box)
         fields = dict(vars(res))
         fields.update(u_nom=u_nom, active=True, status=status)
