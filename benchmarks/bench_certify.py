@@ -4,7 +4,8 @@ Inputs are recorded from a closed-loop head-on encounter (unicycle ownship at 10
 at 20 m/s with a 5 m offset, truth perception, 50 Hz control) and replayed in order through a
 fresh filter, so warm starts see the tick-to-tick changes the loop sees. Cases: "active" (the
 filter changes u_nom and solves the hard QP), "relaxed" (the condition cannot hold inside the
-box: feasibility check + relaxed QP), "inactive" (a confirmed intruder, no solve), and "none"
+box: feasibility check, then the relaxed answer; with one intruder it is closed-form, no QP),
+"inactive" (a confirmed intruder, no solve), and "none"
 (no confirmed intruder). Figures are medians over the calls; p90 shows the spread.
 """
 
