@@ -167,6 +167,39 @@ def _dropped(*_args: object, **_kwargs: object) -> None:
     """Stands in for a DroneKit sender that must not send (see DroneKitAdapter.connect)."""
 
 
+def _is_param_watchdog(fn: object) -> bool:
+    """Whether a DroneKit loop listener is its parameter watchdog (it re-requests parameters)."""
+    code = getattr(fn, "__code__", None)
+    names: tuple[str, ...] = getattr(code, "co_names", ())
+    return "param_request_read_send" in names and "_params_start" in names
+
+
+def disable_param_watchdog(vehicle: object) -> int:
+    """Switch DroneKit's parameter watchdog off for good; return the loop listeners removed.
+
+    The watchdog (a loop listener of ``Vehicle``) sends PARAM_REQUEST_READ for up to 51 missing
+    parameters every second of wall time for as long as DroneKit's bookkeeping says some are
+    missing. Replacing ``master.mav.param_request_read_send`` alone does not hold: pymavlink
+    replaces ``master.mav`` with a new MAVLink object when the first MAVLink 2 packet arrives
+    (only in the first connection of a process: the switch then sets MAVLINK20 for the later
+    ones), so in the first run of a process the watchdog went on asking all through a
+    lockstep run, its requests reaching SITL at wall-clock frames: that run differed from the
+    later ones by millimetres. The listener is removed from the handler's loop, and the
+    sender replaced on the current MAVLink object as well.
+    """
+    handler = getattr(vehicle, "_handler", None)
+    listeners = getattr(handler, "loop_listeners", None)
+    removed = 0
+    if isinstance(listeners, list):
+        keep = [fn for fn in listeners if not _is_param_watchdog(fn)]
+        removed = len(listeners) - len(keep)
+        listeners[:] = keep
+    mav = getattr(getattr(handler, "master", None), "mav", None)
+    if mav is not None:
+        mav.param_request_read_send = _dropped
+    return removed
+
+
 def version_string(flight_sw_version: int, flight_custom_version: bytes | list[int],
                    vehicle: str = "ArduCopter") -> str:
     """Firmware string from AUTOPILOT_VERSION, e.g. 'ArduCopter V4.7.0-dev (90700977)'."""
@@ -499,12 +532,15 @@ class DroneKitAdapter:
         vehicle._heartbeat_error = 0  # the adapter detects link loss itself (no thread death)
         # undecodable bytes as BAD_DATA messages (counted: LinkCounters), not exceptions that
         # DroneKit swallows
+        # (on the mavfile too: pymavlink replaces ``master.mav`` when the first MAVLink 2
+        # packet arrives, copying only the mavfile's robust_parsing)
+        vehicle._handler.master.robust_parsing = True
         vehicle._handler.master.mav.robust_parsing = True
         # DroneKit's own parameter watchdog asks for up to 51 missing parameters at a time,
         # on its wall clock, for as long as its bookkeeping (reset whenever the count changes)
         # says some are missing; the adapter keeps its own and asks at a pace ArduPilot can
         # answer (its request queue holds 20 and drops the rest): DroneKit's is switched off
-        vehicle._handler.master.mav.param_request_read_send = _dropped
+        disable_param_watchdog(vehicle)
         self.vehicle = vehicle
         port = getattr(vehicle._handler.master, "port", None)
         if isinstance(port, socket.socket):  # bursts (parameters at speed-up 10) must not drop
@@ -517,6 +553,7 @@ class DroneKitAdapter:
         vehicle._handler.start()
         self._wait(lambda: self._custom_mode is not None, what="first heartbeat",
                    kind=OwnshipFaultKind.LINK_LOST, ap_s=None, wall_s=t.heartbeat_wall_s)
+        disable_param_watchdog(vehicle)  # master.mav may be a new object by now (see there)
         vehicle._handler.target_system = self._target_system
         vehicle._heartbeat_system = self._target_system
         # the classic streams (SYS_STATUS, GPS_RAW_INT, EKF_STATUS_REPORT, ...) at 4 Hz, then the

@@ -54,14 +54,22 @@ Measured (this machine, 05:20-05:30 UTC, ArduCopter V4.7.0-dev of July 2025): E1
 runs in one process and E4 ViSafe 5 runs: identical logs and result.json (E4 72.865 m every
 time); before, E1 nominal 3 runs: 1.5 and 5.6 mm apart (one set-up at 120 s).
 
-Still open: with other processes loading the CPU, the first lockstep run of a Python process
-sometimes differs from the later ones by 0.5-3 mm (E1 nominal, about 2 in 3 such first runs;
-later runs of the same process, and unloaded runs, identical). Recorded frame by frame, the
-physics replies and the frames at which messages were handed to SITL are identical up to a
-frame where one motor's PWM from SITL differs by 1 us; it happens in loopback isolation too
-(so not the pty or the relay), without SITL re-sending a frame, with SITL's GPS start time
-fixed, and EKF_STATUS_REPORT agrees until that moment. Its cause inside SITL (its log_io
-thread is the only other thread) is not found.
+Found and removed (17 Dec): the first lockstep run of a Python process sometimes differed from
+the later ones by 0.5-3 mm (E1 nominal; physics replies and delivery frames identical up to a
+1 us PWM difference). DroneKit's parameter watchdog was still on in that run: the adapter
+replaced ``master.mav.param_request_read_send``, but pymavlink replaces ``master.mav`` with a
+new MAVLink object when the first MAVLink 2 packet arrives, which happens only in the first
+connection of a process (the switch sets MAVLINK20 for the later ones). Whenever the boot's
+parameter download ended incomplete, the watchdog then asked for 51 missing parameters every
+second of wall time all through the lockstep run (measured: 958 PARAM_REQUEST_READ sent after
+the free run in one first run, 0 in the later runs; in a run that differed, SITL answered
+PARAM_VALUE until the run's last frame), reaching SITL at wall-clock frames, and a burst of them
+could end ``_deliver``'s TIOCINQ wait before the setpoint itself was in SITL's input. Now
+:func:`sitl.ardupilot.adapter.disable_param_watchdog` removes the watchdog from DroneKit's loop
+(checked again after the first heartbeat); before the free run ends the link is drained
+(``_quiesce_link``: nothing left in DroneKit's queue, the relay or the pty); and ``_deliver``
+waits for every byte the relay wrote, counting bytes beyond the message (``stray_bytes``,
+``lockstep_stray_bytes`` in link_stats: 0 in a repeatable run).
 """
 
 from __future__ import annotations
@@ -192,6 +200,11 @@ ACK_WAIT_WALL_S = 10.0
 The ack leaves SITL during the COMMAND_STEP_S frames; what remains is the relay and DroneKit,
 whose delay is wall-clock. Stepping a frame when the ack is merely late (the earlier 2 s on a
 loaded machine) shifts everything after it by a frame: a run that no longer repeats."""
+QUIESCE_WALL_S = 10.0
+"""Wall time the adapter's queued traffic may take to reach SITL before lockstep begins, s."""
+QUIET_FOR_S = 0.05
+"""Wall time the link must stay idle (nothing queued in DroneKit, the relay or the pty) to
+count as quiet, s: covers a message between DroneKit's queue and the relay's socket."""
 DELIVER_WALL_S = 5.0
 """Wall time a MAVLink message may take to reach SITL's serial input before the physics steps
 on without it (counted in ``late_deliveries``: such a run may not repeat), s."""
@@ -238,6 +251,11 @@ class ArduPilotLockstepOwnship(SitlOwnshipBase):
         """Physics time the free-running boot (link, armable, streams) was done at, s."""
         self._acks: list[tuple[int, int]] = []
         self._spt_len: int | None = None
+        self.link_quiet = True
+        """Whether the adapter's queued traffic had all reached SITL before lockstep began."""
+        self.stray_bytes = 0
+        """Bytes that reached SITL's serial port during a lockstep delivery besides the message
+        delivered (0 in a repeatable run: other traffic arrives at wall-clock frames)."""
         self.late_deliveries = 0
         """Messages that had not reached SITL's serial input within DELIVER_WALL_S (0 in a
         repeatable run)."""
@@ -291,6 +309,10 @@ class ArduPilotLockstepOwnship(SitlOwnshipBase):
         assert vehicle is not None
         vehicle.add_message_listener("COMMAND_ACK", self._on_ack)
         self._set_encounter_streams()
+        # everything the adapter queued while booting (by-index parameter requests above all:
+        # a slow first run of a process leaves hundreds in DroneKit's queue) reaches SITL
+        # now, while the free run still answers frames; none may trickle into the lockstep
+        self.link_quiet = self._quiesce_link(QUIESCE_WALL_S)
         physics.stop_free_run()
         self.boot_done_s = physics.time_s
         # lockstep from a fixed physics time on: mode, arm, take-off at fixed frames
@@ -502,39 +524,106 @@ class ArduPilotLockstepOwnship(SitlOwnshipBase):
             self._spt_len = len(msg.pack(mav))
         return self._spt_len
 
+    def _out_queue(self) -> object | None:
+        """DroneKit's queue of messages not yet written to the link (None if unknown)."""
+        vehicle = self.adapter.vehicle if self.adapter is not None else None
+        return getattr(getattr(vehicle, "_handler", None), "out_queue", None)
+
+    def _relay(self) -> object | None:
+        """The netns pty relay of the SITL process (None in loopback isolation)."""
+        return getattr(self.process, "_relay", None)
+
+    def _pty_slave(self) -> int | None:
+        pty = getattr(self.process, "_pty_fds", None)  # (master, slave) of the netns pty
+        return pty[1] if pty else None
+
+    def _link_idle(self) -> bool:
+        """Nothing on its way to SITL: DroneKit's queue, the relay and SITL's input are empty."""
+        queue = self._out_queue()
+        if queue is not None and not queue.empty():  # type: ignore[attr-defined]
+            return False
+        relay = self._relay()
+        if relay is not None and getattr(relay, "_to_pty", b""):
+            return False
+        slave = self._pty_slave()
+        return slave is None or _tty_inq(slave) == 0
+
+    def _quiesce_link(self, wall_s: float) -> bool:
+        """Wait (SITL running free) until the link has been idle for QUIET_FOR_S; False on timeout.
+
+        In the first run of a Python process the boot's by-index parameter requests can still
+        be in DroneKit's queue when the free run ends (its writer thread starved while the
+        free-run thread answers frames flat out); trickling into SITL during the lockstep
+        part at wall-clock frames, they made that run differ from the later ones.
+        """
+        deadline = time.monotonic() + wall_s
+        quiet_since: float | None = None
+        while True:
+            now = time.monotonic()
+            if self._link_idle():
+                if quiet_since is None:
+                    quiet_since = now
+                elif now - quiet_since >= QUIET_FOR_S:
+                    return True
+            else:
+                quiet_since = None
+            if now > deadline:
+                _LOG.warning("lockstep: the adapter's traffic had not all reached SITL within "
+                             "%g s (wall): this run may not repeat another bit for bit", wall_s)
+                return False
+            if self.physics is not None:
+                self.physics.check_free_run()
+            time.sleep(0.002)
+
     def _deliver(self, send: Callable[[], None], nbytes: int) -> None:
         """Send a MAVLink message of nbytes (send()) so that SITL reads it at a reproducible frame.
 
         Waits until SITL is blocked on the physics (its next frame queued), sends, then waits
-        until the bytes are in SITL's serial input: in "netns" isolation, until the input queue
-        of the pty slave (TIOCINQ) has grown by nbytes, after the relay of
-        :mod:`sitl.ardupilot.process` copied them (a heartbeat DroneKit sends meanwhile is
-        shorter, so it cannot end the wait early); in "loopback" isolation, until DroneKit's
-        output queue has drained (plus 0.5 ms for its writer thread). SITL then reads them when
-        the next frame is answered.
+        until the bytes are in SITL's serial input: in "netns" isolation, until the relay of
+        :mod:`sitl.ardupilot.process` has written them to the pty (its byte count grown by
+        nbytes, nothing of it still pending) and the input queue of the pty slave (TIOCINQ)
+        holds all that the relay wrote since; in "loopback" isolation, until DroneKit's
+        output queue has drained (plus 0.5 ms for its writer thread). SITL then reads them
+        when the next frame is answered. Bytes beyond nbytes that the relay wrote meanwhile
+        (traffic from elsewhere in the adapter, reaching SITL at a wall-clock frame) are
+        counted in ``stray_bytes``: such a run may not repeat.
         """
-        physics, process = self.physics, self.process
+        physics = self.physics
         on_time = True
         if physics is not None:
             on_time = physics.wait_sitl_waiting(DELIVER_WALL_S)
-        pty = getattr(process, "_pty_fds", None)  # (master, slave) of SitlProcess's netns pty
-        slave = pty[1] if pty else None
+        slave = self._pty_slave()
+        relay = self._relay()
         queued_before = _tty_inq(slave) if slave is not None else 0
+        relayed_before = int(getattr(relay, "bytes_in", 0))
         send()
         deadline = time.monotonic() + DELIVER_WALL_S
         if slave is not None:
+            def arrived() -> bool:
+                relayed = int(getattr(relay, "bytes_in", 0)) - relayed_before
+                if relay is not None and (relayed < nbytes or getattr(relay, "_to_pty", b"")):
+                    return False
+                want = relayed if relay is not None else nbytes
+                return _tty_inq(slave) >= queued_before + want
+
             if queued_before == 0:  # the usual case: readable = (some) bytes arrived
                 select.select([slave], [], [], DELIVER_WALL_S)
-            while _tty_inq(slave) < queued_before + nbytes and time.monotonic() < deadline:
+            while not arrived() and time.monotonic() < deadline:
                 time.sleep(0.00002)
-            on_time = on_time and _tty_inq(slave) >= queued_before + nbytes
+            on_time = on_time and arrived()
+            if relay is not None:
+                extra = int(getattr(relay, "bytes_in", 0)) - relayed_before - nbytes
+                if extra > 0:
+                    self.stray_bytes += extra
+                    _LOG.warning("lockstep: %d byte(s) besides the message reached SITL during "
+                                 "its delivery: this run may not repeat another bit for bit",
+                                 extra)
         else:
-            vehicle = self.adapter.vehicle if self.adapter is not None else None
-            queue = getattr(getattr(vehicle, "_handler", None), "out_queue", None)
-            while queue is not None and not queue.empty() and time.monotonic() < deadline:
+            queue = self._out_queue()
+            while queue is not None and not queue.empty() and time.monotonic() < deadline:  # type: ignore[attr-defined]
                 time.sleep(0.00005)
             time.sleep(0.0005)
-            on_time = on_time and (queue is None or queue.empty())
+            on_time = on_time and (queue is None or queue.empty())  # type: ignore[attr-defined]
         if not on_time:
             self.late_deliveries += 1
             _LOG.warning("lockstep: a message did not reach SITL within %g s (wall): this run may "
@@ -596,6 +685,8 @@ class ArduPilotLockstepOwnship(SitlOwnshipBase):
             return None
         stats["lockstep_ack_extra_frames"] = self.ack_extra_frames
         stats["lockstep_late_deliveries"] = self.late_deliveries
+        stats["lockstep_stray_bytes"] = self.stray_bytes
+        stats["lockstep_link_quiet"] = int(self.link_quiet)
         if self.lockstep_start_s is not None:
             stats["lockstep_setup_start_s"] = round(self.lockstep_start_s)
         if self.physics is not None:
