@@ -137,8 +137,9 @@ def test_same_card_and_seed_repeat_bit_for_bit(card_id: str, policy: str, repeat
 
     The first run of a process used to differ from the later ones (E1 nominal: 0.8-5 mm; one
     E4 ViSafe run in about seven: 72.6 m against 72.82 m) while SITL ran at --speedup 1000.
-    Known remaining case: on a CPU loaded by other processes the first run of a process can
-    still differ by millimetres (see sitl.lockstep.ownship); this test then fails, as it should.
+    A first run also differed under CPU load (0.5-3 mm) while DroneKit's parameter watchdog, lost
+    with pymavlink's MAVLink 2 switch, kept asking for parameters at wall-clock frames; it is now
+    removed from DroneKit's loop (sitl.ardupilot.adapter.disable_param_watchdog).
     """
     from encounters.core.outputs import write_run_outputs
 
