@@ -75,15 +75,6 @@ def wait_dead(pids: list[int], timeout_s: float = 8.0) -> list[int]:
     return [p for p in pids if pid_alive(p)]
 
 
-@pytest.fixture()
-def params_dir(tmp_path: Path) -> Path:
-    d = tmp_path / "default_params"
-    d.mkdir()
-    (d / "copter.parm").write_text("FRAME_CLASS 1\n")
-    (d / "copter-hexa.parm").write_text("FRAME_CLASS 2\n")
-    return d
-
-
 def connected(fake: FakeArduCopter, port: int, **kw: object) -> DroneKitAdapter:
     adapter = DroneKitAdapter(f"udpin:127.0.0.1:{port}", SITE, timeouts=FAST, **kw)
     adapter.connect()

@@ -28,15 +28,6 @@ from fake_autopilot import FakeArduCopter  # noqa: E402
 FAKE_BIN = HERE / "fake_sitl_bin.py"
 
 
-@pytest.fixture()
-def params_dir(tmp_path: Path) -> Path:
-    d = tmp_path / "default_params"
-    d.mkdir()
-    (d / "copter.parm").write_text("FRAME_CLASS 1\n")
-    (d / "copter-hexa.parm").write_text("FRAME_CLASS 2\n")
-    return d
-
-
 def _fields(out: str) -> dict[str, str]:
     """The CLI summary's lines by their first word."""
     return {line.split(None, 1)[0]: line.split(None, 1)[1] for line in out.splitlines()
