@@ -38,7 +38,8 @@ import math
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
-CONFIDENCE = 0.95
+from encounters.campaign.tables import CONFIDENCE, clopper_pearson
+
 EXIT_PASS = 0
 EXIT_FAIL = 1
 EXIT_USAGE = 2
@@ -189,7 +190,8 @@ def decide_at_most(k: int, n: int, limit: float, event: str = "NMAC",
             f"; at least {need} runs without {event} would show it" if need else "")
         return ProbabilityDecision(k, n, limit, math.nan, math.nan, Verdict.INCONCLUSIVE,
                                    need, text)
-    low, high = _lower(k, n, confidence), _upper(k, n, confidence)
+    interval = clopper_pearson(k, n, confidence)  # the interval the tables print
+    low, high = interval.low, interval.high
     text = f"{k}/{n} {event}, {pct} CI [{low:.3f}, {high:.3f}]"
     if high <= limit:
         return ProbabilityDecision(k, n, limit, low, high, Verdict.PASS, None,
