@@ -40,6 +40,13 @@ from aircraft.manoeuvres import ScheduledFlight, Segment
 from encounters.core.cards import TICK_HZ, Card, IntruderCard
 from encounters.core.errors import VisafeSimError
 from encounters.core.geometry import InitialConditions, initial_conditions
+from encounters.core.intruder_tape import (
+    IntruderTape,
+    RecordingIntruder,
+    ReplayedIntruder,
+    state_steps,
+    tape_key,
+)
 from encounters.core.metrics import SeparationMetrics
 from encounters.core.perception.pipeline import build_pipeline
 from encounters.core.results import EncounterResult, IntruderResult, Outcome
@@ -131,7 +138,8 @@ def actuation_limits(card: Card) -> ActuationLimits:
 def avoidance_setup(card: Card, limits: ActuationLimits) -> AvoidanceSetup:
     """What the card's avoidance part is built with (the built-in CBF-QP's parameters)."""
     cbf = card.cbf
-    params = CBFParams(k=cbf.k, c=cbf.c, n=cbf.n, lam=cbf.lam, d_thr_m=cbf.d_thr_m)
+    params = CBFParams(k=cbf.k, c=cbf.c, n=cbf.n, lam=cbf.lam, d_thr_m=cbf.d_thr_m,
+                       margin_m=cbf.margin_m, horizon_s=cbf.horizon_s)
     return AvoidanceSetup(card.period_ticks(card.rates.control_hz) / TICK_HZ, limits, params,
                           cbf.slack_weight, cbf.variant)
 
@@ -213,6 +221,8 @@ def run_encounter(
     seed: int | None = None,
     ownship_factory: OwnshipFactory | None = None,
     on_frame: FrameObserver | None = None,
+    intruder_tape: IntruderTape | None = None,
+    keep_log: bool = True,
 ) -> EncounterRun:
     """Fly one encounter of ``card`` (randomised with run ``run_index`` of ``seed``).
 
@@ -224,6 +234,14 @@ def run_encounter(
         ownship_factory: builds the autopilot (default: the embedded model).
         on_frame: called at every perception tick with (time_s, ownship truth, intruder
             truths), e.g. to record the states a video is rendered from.
+        intruder_tape: fly the intruders from this tape when it holds a complete recording of
+            the same intruder inputs, else fly them in JSBSim and record them to it (see
+            :mod:`encounters.core.intruder_tape`; intruders with manoeuvres are always flown
+            live). The run is the same, bit for bit, either way.
+        keep_log: False when the caller keeps no log: a nominal run then skips perception and
+            fusion (nothing else reads them: the nominal plan holds the route and its result
+            carries no alert), so its log's estimate columns stay empty; its result is the
+            same, bit for bit. A run with a companion process keeps its perception.
     """
     if policy not in POLICIES:
         raise VisafeSimError(f"unknown policy {policy!r}; allowed: {', '.join(POLICIES)}")
@@ -245,14 +263,30 @@ def run_encounter(
     end_tick -= end_tick % physics_p
 
     site, wind = site_of(flown), wind_of(flown)
-    intruders = []
+    intruders: list = []
     schedules: list[tuple[int, ScheduledFlight]] = []  # (intruder index, its schedule)
+    tape = intruder_tape if not any(c.manoeuvre for c in flown.intruders) else None
+    replaying = recording = False
+    if tape is not None:
+        turbulence_seeds = [seeds.intruder_turbulence_seed_of(k)
+                            for k in range(len(flown.intruders))]
+        key = tape_key((flown.intruders, ic.intruders, site, wind, physics_p, perception_p,
+                        end_tick, turbulence_seeds))
+        replaying = tape.can_replay(key)
+        recording = not replaying
+        if recording:
+            tape.start_recording(key, len(flown.intruders))
+            taped_steps = state_steps(end_tick, perception_p, physics_p)
     for k, (intr_card, start) in enumerate(zip(flown.intruders, ic.intruders, strict=True)):
+        if replaying:
+            intruders.append(ReplayedIntruder(tape, k))
+            continue
         airframe = aircraft.load(intr_card.platform, site, wind, physics_p / TICK_HZ,
                                  seeds.intruder_turbulence_seed_of(k))
         airframe.reset(start.p_ned, start.v_ned, start.chi_rad)
         airframe.command_course(start.chi_rad, intr_card.speed_mps, float(-start.p_ned[2]))
-        intruders.append(airframe)
+        intruders.append(RecordingIntruder(airframe, tape, k, taped_steps) if recording
+                         else airframe)
         if intr_card.manoeuvre:
             schedules.append((k, ScheduledFlight(airframe, segments_of(intr_card), start.chi_rad,
                                                  intr_card.speed_mps, float(-start.p_ned[2]))))
@@ -324,6 +358,8 @@ def run_encounter(
         raise
     autopilot = ownship.autopilot_version
     simulated_tick = 0  # the last tick the ownship and the metrics reached
+    # nominal runs whose log nobody keeps: no perception or fusion (nothing reads them)
+    sensing = policy != "nominal" or keep_log or companion is not None
     try:
         ownship.reset(ic.p_own_ned, ic.v_own_ned, ic.chi_own_rad, 0)
         own = ownship.odometry()
@@ -340,14 +376,15 @@ def run_encounter(
             raise build_fault
         for tick in _event_ticks(end_tick, (perception_p, fusion_p, control_p, physics_p)):
             t = tick / TICK_HZ
-            if tick % perception_p == 0:
+            if tick % perception_p == 0 and (sensing or on_frame is not None):
                 if int_states is None:
                     int_states = [a.state() for a in intruders]
                 own_truth = _own_state(own)
-                perception.sense(tick, t, own_truth, int_states)
+                if sensing:
+                    perception.sense(tick, t, own_truth, int_states)
                 if on_frame is not None:
                     on_frame(t, own_truth, int_states)
-            if tick % fusion_p == 0:
+            if sensing and tick % fusion_p == 0:
                 odo = odo or _odometry(own)
                 estimates = perception.estimates(tick, t, odo)
             if tick % control_p == 0:
@@ -432,6 +469,10 @@ def run_encounter(
             if close is not None:
                 close()
 
+    if recording and outcome_override is None and simulated_tick == end_tick:
+        tape.complete = True
+    elif replaying:
+        tape.replays += 1
     summaries = [m.summary() for m in metrics_of]
     worst = min(range(n_int), key=lambda k: (summaries[k].separation_min_m, k))
     summary = summaries[worst]
