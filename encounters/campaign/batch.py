@@ -28,13 +28,26 @@ writes the store (:mod:`encounters.campaign.store`); workers return their result
 bytes of the trajectory logs kept for the first ``--keep-logs`` run indices of each
 scenario/weather/policy, so the same code serves a remote Ray cluster.
 
+Flight groups (default; ``--no-group-flights`` turns them off): a worker gets all the flights
+of one scenario, run index and seed at once (the nominal one and each weather's ViSafe one,
+cards equal but for the weather; :func:`group_flights`) and flies them in one process with one
+:class:`~encounters.core.intruder_tape.IntruderTape`: the first flight flies the open-loop
+intruder in JSBSim, the others replay it, bit for bit (the weather only reaches the
+perception). Flights whose log is not kept get ``keep_log=False`` (a nominal one then skips
+perception and fusion). Both need a run function that takes ``intruder_tape`` and
+``keep_log`` (the default does); with any other one every flight is its own task, as before.
+Every flight still gets its own row, its own error and its own retry; a resume regroups only
+the flights not finished.
+
 Failures: an exception inside a run is recorded as an ``error`` row with its traceback and
-retried on ``--resume``. A worker process that dies (killed, crashed, out of memory) breaks the
-pool: the tasks in flight are rerun on a fresh pool one at a time, so that the one that kills
-its worker again, alone, is recorded as an error (``WorkerDied``) and the others finish.
-Ctrl-C stops the workers and keeps every run committed so far; ``--resume`` continues.
-``kill -9`` of the driver loses only the runs in flight (never recorded, so they run again on
-resume). One driver at a time may work in a directory (``DIR/.batch.lock``).
+retried on ``--resume``; the other flights of its group go on. A worker process that dies
+(killed, crashed, out of memory) breaks the pool: the flights in flight are rerun on a fresh
+pool one flight at a time, so that the one that kills its worker again, alone, is recorded as
+an error (``WorkerDied``) and the others finish. Ctrl-C stops the workers and keeps every run
+committed so far; ``--resume`` continues. ``kill -9`` of the driver loses only the runs in
+flight (a group is recorded when its last flight lands: up to two groups per worker are never
+recorded, so they run again on resume). One driver at a time may work in a directory
+(``DIR/.batch.lock``).
 """
 
 from __future__ import annotations
@@ -44,6 +57,7 @@ import dataclasses
 import fnmatch
 import hashlib
 import importlib
+import inspect
 import json
 import os
 import signal
@@ -420,13 +434,30 @@ def _log_bytes(log: Any) -> bytes | None:
         return path.read_bytes()
 
 
-def execute_task(task: Task, run_fn: str | Callable[..., Any]) -> TaskOutcome:
-    """Fly one task (top-level, spawn-safe); any exception becomes an error outcome."""
+def takes_flight_groups(fn: Callable[..., Any]) -> bool:
+    """True when a run function takes ``intruder_tape`` and ``keep_log`` (run_encounter does)."""
+    try:
+        params = inspect.signature(fn).parameters
+    except (TypeError, ValueError):
+        return False
+    return "intruder_tape" in params and "keep_log" in params
+
+
+def execute_task(task: Task, run_fn: str | Callable[..., Any],
+                 tape: Any = None) -> TaskOutcome:
+    """Fly one task (top-level, spawn-safe); any exception becomes an error outcome.
+
+    ``tape``: the group's :class:`~encounters.core.intruder_tape.IntruderTape`, handed to a run
+    function that takes it (with ``keep_log``), else None.
+    """
     start = time.perf_counter()
     try:
         fn = resolve_run_function(run_fn)
+        extra: dict[str, Any] = {}
+        if tape is not None:
+            extra = {"intruder_tape": tape, "keep_log": task.keep_log}
         run = fn(task.card, policy=task.key.policy, run_index=task.key.run_index,
-                 seed=task.key.seed)
+                 seed=task.key.seed, **extra)
         result = run.result
         if not isinstance(result, EncounterResult):
             raise TypeError(f"run function returned {type(result).__name__}, "
@@ -437,6 +468,48 @@ def execute_task(task: Task, run_fn: str | Callable[..., Any]) -> TaskOutcome:
     except Exception as exc:  # noqa: BLE001 - recorded as the run's error, retried on resume
         text = f"{type(exc).__name__}: {exc}\n" + "".join(traceback.format_exc(limit=-12))
         return TaskOutcome(task.key, None, text, None, time.perf_counter() - start)
+
+
+def execute_group(group: tuple[Task, ...],
+                  run_fn: str | Callable[..., Any]) -> tuple[TaskOutcome, ...]:
+    """Fly a group of flights in order with one intruder tape (top-level, spawn-safe).
+
+    Each flight's outcome is its own (an error in one leaves the others to fly); without a
+    run function that takes flight groups each flies as by :func:`execute_task` alone.
+    """
+    tape = None
+    try:
+        if takes_flight_groups(resolve_run_function(run_fn)):
+            from encounters.core.intruder_tape import IntruderTape
+
+            tape = IntruderTape()
+    except VisafeSimError:
+        pass  # execute_task records the run function's error for every flight
+    return tuple(execute_task(task, run_fn, tape) for task in group)
+
+
+def group_flights(tasks: Sequence[Task], enabled: bool = True) -> list[tuple[Task, ...]]:
+    """The tasks as the groups a worker flies together, in the order of their first task.
+
+    One group per (scenario, run index, seed) and card equal but for its weather (so the
+    intruder's inputs are the same; the run function still checks them before it replays);
+    ``enabled`` False: one task per group.
+    """
+    if not enabled:
+        return [(t,) for t in tasks]
+    groups: dict[tuple[str, int, int], list[list[Task]]] = {}
+    order: list[list[Task]] = []
+    for t in tasks:
+        subgroups = groups.setdefault((t.key.scenario, t.key.run_index, t.key.seed), [])
+        plain = _weatherless(t.card)
+        for members in subgroups:
+            if _weatherless(members[0].card) == plain:
+                members.append(t)
+                break
+        else:
+            subgroups.append([t])
+            order.append(subgroups[-1])
+    return [tuple(members) for members in order]
 
 
 def _worker_init() -> None:
@@ -510,9 +583,11 @@ def _make_bar(total: int, initial: int, progress: bool) -> Any:
     return progress_bar(total, "batch", "run", enabled=progress, initial=initial)
 
 
-def _run_serial(tasks: list[Task], run_fn: str | Callable[..., Any], record: _Recorder) -> None:
-    for task in tasks:
-        record(execute_task(task, run_fn))
+def _run_serial(groups: list[tuple[Task, ...]], run_fn: str | Callable[..., Any],
+                record: _Recorder) -> None:
+    for group in groups:
+        for outcome in execute_group(group, run_fn):
+            record(outcome)
 
 
 def _terminate_pool(executor: Any) -> None:
@@ -524,7 +599,7 @@ def _terminate_pool(executor: Any) -> None:
     executor.shutdown(wait=False, cancel_futures=True)
 
 
-def _run_local(tasks: list[Task], run_fn: str | Callable[..., Any], workers: int,
+def _run_local(groups: list[tuple[Task, ...]], run_fn: str | Callable[..., Any], workers: int,
                record: _Recorder) -> None:
     import multiprocessing as mp
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -534,9 +609,10 @@ def _run_local(tasks: list[Task], run_fn: str | Callable[..., Any], workers: int
         return ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
                                    initializer=_worker_init)
 
-    pending: deque[Task] = deque(tasks)
-    suspects: deque[Task] = deque()  # in flight when a worker died: rerun one at a time
-    in_flight: dict[Any, Task] = {}
+    pending: deque[tuple[Task, ...]] = deque(groups)
+    # in flight when a worker died: rerun one flight at a time
+    suspects: deque[tuple[Task, ...]] = deque()
+    in_flight: dict[Any, tuple[Task, ...]] = {}
     max_in_flight = 2 * workers
     isolating = False
     executor = new_pool()
@@ -544,24 +620,25 @@ def _run_local(tasks: list[Task], run_fn: str | Callable[..., Any], workers: int
         while pending or suspects or in_flight:
             if suspects:
                 if not in_flight:
-                    task = suspects.popleft()
-                    in_flight[executor.submit(execute_task, task, run_fn)] = task
+                    group = suspects.popleft()
+                    in_flight[executor.submit(execute_group, group, run_fn)] = group
             else:
                 while pending and len(in_flight) < max_in_flight:
-                    task = pending.popleft()
-                    in_flight[executor.submit(execute_task, task, run_fn)] = task
+                    group = pending.popleft()
+                    in_flight[executor.submit(execute_group, group, run_fn)] = group
             done, _ = wait(list(in_flight), return_when=FIRST_COMPLETED)
             broken = False
             for future in done:
                 try:
-                    outcome = future.result()
+                    outcomes = future.result()
                 except BrokenProcessPool:
                     broken = True
                     continue
-                record(outcome)
+                for outcome in outcomes:
+                    record(outcome)
                 del in_flight[future]
             if broken:
-                lost = list(in_flight.values())
+                lost = [task for group in in_flight.values() for task in group]
                 in_flight.clear()
                 executor.shutdown(wait=False, cancel_futures=True)
                 if len(lost) == 1 and isolating:
@@ -569,7 +646,7 @@ def _run_local(tasks: list[Task], run_fn: str | Callable[..., Any], workers: int
                                        "while running this run alone (killed, crashed or out "
                                        "of memory)", None, 0.0))
                 else:
-                    suspects.extendleft(reversed(lost))
+                    suspects.extendleft((task,) for task in reversed(lost))
                 executor = new_pool()
             isolating = bool(suspects) or (isolating and bool(in_flight))
     except BaseException:
@@ -588,7 +665,7 @@ def import_ray() -> Any:
     return ray
 
 
-def _run_ray(tasks: list[Task], run_fn: str | Callable[..., Any], workers: int,
+def _run_ray(groups: list[tuple[Task, ...]], run_fn: str | Callable[..., Any], workers: int,
              address: str | None, record: _Recorder) -> None:
     ray = import_ray()
     started = not ray.is_initialized()
@@ -602,21 +679,27 @@ def _run_ray(tasks: list[Task], run_fn: str | Callable[..., Any], workers: int,
                 p for p in sys.path if p)}}
         ray.init(**kwargs)
     try:
-        remote = ray.remote(num_cpus=1, max_retries=RAY_TASK_RETRIES)(execute_task)
-        pending: deque[Task] = deque(tasks)
-        in_flight: dict[Any, Task] = {}
+        remote = ray.remote(num_cpus=1, max_retries=RAY_TASK_RETRIES)(execute_group)
+        pending: deque[tuple[Task, ...]] = deque(groups)
+        in_flight: dict[Any, tuple[Task, ...]] = {}
         max_in_flight = 2 * max(workers, int(ray.cluster_resources().get("CPU", 1)))
         while pending or in_flight:
             while pending and len(in_flight) < max_in_flight:
-                task = pending.popleft()
-                in_flight[remote.remote(task, run_fn)] = task
+                group = pending.popleft()
+                in_flight[remote.remote(group, run_fn)] = group
             done, _ = ray.wait(list(in_flight), num_returns=1)
             for ref in done:
-                task = in_flight.pop(ref)
+                group = in_flight.pop(ref)
                 try:
-                    record(ray.get(ref))
+                    outcomes = ray.get(ref)
                 except ray.exceptions.RayError as exc:
-                    record(TaskOutcome(task.key, None, f"WorkerDied: {exc}", None, 0.0))
+                    if len(group) > 1:  # split: the flight that kills its worker fails alone
+                        pending.extendleft((task,) for task in reversed(group))
+                    else:
+                        record(TaskOutcome(group[0].key, None, f"WorkerDied: {exc}", None, 0.0))
+                    continue
+                for outcome in outcomes:
+                    record(outcome)
     finally:
         if started:
             ray.shutdown()
@@ -646,7 +729,7 @@ def _sigterm_as_interrupt() -> Iterator[None]:
         signal.signal(signal.SIGTERM, previous)
 
 
-def _dispatch(todo: list[Task], engine: str, workers: int, ray_address: str | None,
+def _dispatch(todo: list[tuple[Task, ...]], engine: str, workers: int, ray_address: str | None,
               run_fn: str | Callable[..., Any], record: _Recorder) -> None:
     if not todo:
         return
@@ -677,7 +760,8 @@ def check_engine(engine: str, workers: int, run_fn: str) -> None:
 def run_batch(spec: BatchSpec, out_dir: Path, *, workers: int = 2, engine: str = "local",
               ray_address: str | None = None, resume: bool = False,
               run_fn: str | Callable[..., Any] = DEFAULT_RUN_FUNCTION,
-              progress: bool = True, echo: Callable[[str], None] | None = None) -> BatchSummary:
+              progress: bool = True, echo: Callable[[str], None] | None = None,
+              group: bool = True) -> BatchSummary:
     """Run (or resume) a batch into ``out_dir`` (its store is ``out_dir/results.sqlite``).
 
     Args:
@@ -690,6 +774,8 @@ def run_batch(spec: BatchSpec, out_dir: Path, *, workers: int = 2, engine: str =
         run_fn: the per-run function or its ``module:function`` name.
         progress: show a tqdm bar with rate and ETA on stderr (only if it is a terminal).
         echo: where one-line notes go (default: stderr).
+        group: fly flight groups (see the module docstring; only with a run function that
+            takes them); the results are the same either way.
     """
     say = echo or (lambda text: print(text, file=sys.stderr))
     check_engine(engine, workers, run_fn)
@@ -719,6 +805,7 @@ def run_batch(spec: BatchSpec, out_dir: Path, *, workers: int = 2, engine: str =
         store.set_manifest(manifest)
         done = store.finished_keys()
         todo = [t for t in tasks if not all(k in done for k in t.keys)]
+        groups = group_flights(todo, group and takes_flight_groups(resolve_run_function(run_fn)))
         total = sum(len(t.keys) for t in tasks)
         already = total - sum(len(t.keys) for t in todo)
         scenarios = sorted({f"{t.key.scenario}" for t in tasks})
@@ -728,12 +815,12 @@ def run_batch(spec: BatchSpec, out_dir: Path, *, workers: int = 2, engine: str =
         say(f"batch: {len(scenarios)} card(s) ({', '.join(scenarios)}) x {len(weathers)} "
             f"weather(s) x {len(spec.policies)} polic{'y' if len(spec.policies) == 1 else 'ies'}"
             f" = {total} runs{shared}; {already} already done, {total - already} to run "
-            f"({len(todo)} flights) on {engine} with {workers} worker(s)")
+            f"({len(todo)} flights{_groups_note(groups)}) on {engine} with {workers} worker(s)")
         bar = _make_bar(total, already, progress)
         record = _Recorder(store, out_dir, {t.key: t for t in tasks}, bar)
         try:
             with _sigterm_as_interrupt():
-                _dispatch(todo, engine, workers, ray_address, run_fn, record)
+                _dispatch(groups, engine, workers, ray_address, run_fn, record)
         finally:
             bar.close()
         for line in check_shared_nominal(store, tasks):
@@ -742,6 +829,13 @@ def run_batch(spec: BatchSpec, out_dir: Path, *, workers: int = 2, engine: str =
                         record.ok, record.errors, time.perf_counter() - start,
                         tuple(record.error_samples), record.last_s - record.first_s,
                         record.flights)
+
+
+def _groups_note(groups: Sequence[tuple[Task, ...]]) -> str:
+    """', in G groups (each intruder flown once)' when flights are grouped, else ''."""
+    if all(len(g) == 1 for g in groups):
+        return ""
+    return f" in {len(groups)} groups, each intruder flown once"
 
 
 def _stored_manifest(out_dir: Path) -> dict[str, Any] | None:

@@ -50,6 +50,9 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                         "optional extra 'replay'; default 0)")
     p.add_argument("--no-share-nominal", action="store_true",
                    help="fly every nominal run in every weather (default: once, shared)")
+    p.add_argument("--no-group-flights", action="store_true",
+                   help="one flight per worker task (default: the flights of one card, run and "
+                        "seed together, their intruder flown once and replayed; same results)")
     add_engine_options(p)
     return p
 
@@ -83,7 +86,8 @@ def cmd_batch(args: argparse.Namespace) -> int:
     try:
         summary = run_batch(spec, args.out, workers=args.workers, engine=args.engine,
                             ray_address=args.ray_address, resume=args.resume,
-                            run_fn=args.run_function, progress=not args.no_progress)
+                            run_fn=args.run_function, progress=not args.no_progress,
+                            group=not args.no_group_flights)
     except KeyboardInterrupt as exc:
         counts = _counts(args.out)
         how = "terminated (SIGTERM)" if isinstance(exc, BatchTerminated) else "interrupted"

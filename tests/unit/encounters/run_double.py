@@ -3,8 +3,9 @@
 It flies nothing: it draws the card's randomised plan with the real seeding rule and makes up
 a deterministic result from it (nominal: separation = nominal miss distance; ViSafe: the miss
 distance plus a seeded push-out), so that batches are fast and their results depend only on
-the task identity. Behaviour switches, through environment variables (inherited by spawned
-workers):
+the task identity. It takes the flight-group arguments (``intruder_tape``, ``keep_log``) and
+ignores them, so that batches group its flights as they group the real loop's. Behaviour
+switches, through environment variables (inherited by spawned workers):
 
 - RUN_DOUBLE_SLEEP_S: sleep this long per run (to kill a batch mid-way);
 - RUN_DOUBLE_FAIL_INDEX: raise RuntimeError for this run index;
@@ -43,7 +44,8 @@ WEATHER_PENALTY = {"light_fog": 6.0, "low_contrast_rain": 5.0, "dusk": 3.0, "haz
 
 
 def fake_run_encounter(card: Card, policy: str = "nominal", run_index: int = 0,
-                       seed: int | None = None) -> FakeRun:
+                       seed: int | None = None, intruder_tape: object = None,
+                       keep_log: bool = True) -> FakeRun:
     start = time.perf_counter()
     if os.environ.get("RUN_DOUBLE_SLEEP_S"):
         time.sleep(float(os.environ["RUN_DOUBLE_SLEEP_S"]))
