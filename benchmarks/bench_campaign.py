@@ -1,63 +1,80 @@
-"""Campaign throughput: the batch engine on a subset, extrapolated to the paper's campaign.
+"""Campaign throughput: a slice of the paper's campaign flown as the batch engine flies it.
 
 The paper's simulated campaign is 3 geometries x 2 horizons x 10 weathers x 200 runs x
 {nominal, ViSafe} = 24,000 runs (``visafe-sim batch E1 E2 E3 --weathers all --runs 200``).
-The engine flies each nominal run once for all ten weathers (the nominal plan never reads the
-perception; see encounters.campaign.batch.build_tasks), so the campaign is 13,254 flights: 12,000 ViSafe
-and 1,254 nominal. The subset is one card per geometry (E1-above head-on, E2-below overtake,
-E3-above crossing) in one weather, flown with both policies on the same seeds; perception is
-surrogate when the loop offers it, else truth (the note says which).
+The engine flies each nominal run once for all ten weathers (see
+encounters.campaign.batch.build_tasks): 13,254 flights, in 1,200 groups of one card, run index
+and seed (a nominal flight and ten ViSafe ones; run 0 adds the nine further nominal flights of
+its kept logs). Flight groups (encounters.campaign.batch.group_flights) fly each group's
+intruder once and replay it to the others, and skip perception on nominal flights whose log
+is not kept.
 
-Figures:
-- CPU seconds per flight, serial in this process (``time.process_time``), per policy; the
-  campaign on 2 idle cores = (1,254 x nominal + 12,000 x ViSafe) CPU / 2. This is the figure
-  least disturbed by other jobs on the machine.
-- Steady wall-clock rate of ``run_batch`` with 1 and 2 local workers (first to last finished
-  flight; the workers' start-up, a few seconds once per batch, is excluded), the campaign time
-  it implies (13,254 flights / rate), and the 2-vs-1 speed-up. These depend on the load of
-  the machine, given in the notes.
-The goal: under 30 minutes for the 24,000 runs on the 2-core CI machine.
+The slice: one card per geometry (E1-above head-on, E2-below overtake, E3-above crossing), all
+ten weathers, runs 0..N-1, both policies, surrogate perception, no logs kept: N groups of 11
+flights per card, the campaign's own make-up. Each variant flies the whole slice serially
+(``run_batch(..., workers=0)``) in a fresh Python process; its CPU time (``time.process_time``
+of that process around ``run_batch``) is the figure least disturbed by other jobs. Variants,
+alternated, medians of the repeats:
+
+- ``grouped``: this tree, flight groups on (the default);
+- ``per flight``: this tree, ``group=False`` (every flight its own task, as before groups);
+- ``baseline``: the tree named by the environment variable ``BENCH_BASELINE_TREE`` (another
+  checkout, e.g. ``git worktree add /tmp/base COMMIT``), run with ``PYTHONPATH`` set to it;
+  left out when the variable is unset.
+
+Every variant's stored results (each row's ``to_json``) are hashed: the row "results identical"
+says whether all variants gave the same rows. The campaign projection on 2 idle cores is the
+slice's CPU per group x 1,200 groups / 2 (the nine extra nominal flights of the six run-0
+groups, under 0.5 % of the flights, are left out). Then one wall-clock batch of the slice with
+2 local workers, grouped (workers' start-up included), and its projection. The goal: under 30
+minutes for the 24,000 runs on the 2-core CI machine.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import statistics
-import tempfile
+import subprocess
+import sys
 import time
 from pathlib import Path
 
-from encounters.campaign.batch import BatchSpec, build_tasks, run_batch
-from encounters.core.cards import WEATHERS
-
 GOAL_MIN = 30.0
 CARDS = ("E1-above", "E2-below", "E3-above")
+CAMPAIGN_GROUPS = 1200
+"""(card, run index) groups of the paper's campaign: 6 cards x 200 runs."""
+ROOT = Path(__file__).resolve().parents[1]
+
+CHILD = """
+import hashlib, json, sys, tempfile, time
+from pathlib import Path
+from encounters.campaign.batch import BatchSpec, run_batch
+from encounters.campaign.store import ResultStore
+from encounters.core.cards import WEATHERS
+runs, workers, kwargs = int(sys.argv[1]), int(sys.argv[2]), json.loads(sys.argv[3])
+spec = BatchSpec(cards=tuple(sys.argv[4:]), runs=runs, weathers=WEATHERS,
+                 perception="surrogate", keep_logs=0)
+with tempfile.TemporaryDirectory(prefix="bench-campaign-") as tmp:
+    c0, w0 = time.process_time(), time.perf_counter()
+    s = run_batch(spec, Path(tmp) / "b", workers=workers, progress=False,
+                  echo=lambda _text: None, **kwargs)
+    cpu, wall = time.process_time() - c0, time.perf_counter() - w0
+    with ResultStore.in_dir(Path(tmp) / "b") as store:
+        digest = hashlib.sha256("".join(r.result.to_json()
+                                        for r in store.ok_records()).encode()).hexdigest()
+print(json.dumps({"cpu_s": cpu, "wall_s": wall, "rows": s.ok, "errors": s.errors,
+                  "flights": s.flights, "digest": digest}))
+"""
 
 
-def _perception() -> str:
-    """Surrogate if the loop runs it, else truth."""
-    from encounters.core.cards import load_card
-    from encounters.core.loop import run_encounter
-
-    card = load_card("E1-above", ["perception.mode=surrogate", "intruder.time_to_cpa_s=5",
-                                  "thresholds.run_after_cpa_s=0"])
-    try:
-        run_encounter(card, policy="visafe")
-    except Exception:  # noqa: BLE001 - not available in this build
-        return "truth"
-    return "surrogate"
-
-
-def _campaign_flights() -> tuple[int, int, int]:
-    """(rows, nominal flights, ViSafe flights) of the paper's campaign."""
-    tasks = build_tasks(BatchSpec(cards=("E1", "E2", "E3"), runs=200, weathers=WEATHERS))
-    rows = sum(len(t.keys) for t in tasks)
-    nominal = sum(t.key.policy == "nominal" for t in tasks)
-    return rows, nominal, len(tasks) - nominal
-
-
-def _quiet(_text: str) -> None:
-    pass
+def _fly(tree: Path, runs: int, workers: int, kwargs: dict) -> dict:
+    """Fly the slice in a fresh process importing ``tree``; its figures (see CHILD)."""
+    env = {**os.environ, "PYTHONPATH": str(tree), "OMP_NUM_THREADS": "1"}
+    out = subprocess.run([sys.executable, "-c", CHILD, str(runs), str(workers),
+                          json.dumps(kwargs), *CARDS], cwd=tree, env=env, capture_output=True,
+                         text=True, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
 
 
 def _spin(n: int) -> float:
@@ -83,75 +100,59 @@ def machine_scaling(n: int = 10_000_000) -> float:
 
 
 def run(quick: bool) -> list[dict]:
-    runs = 2 if quick else 5
-    perception = _perception()
-    rows_total, n_nominal, n_visafe = _campaign_flights()
-    flights = n_nominal + n_visafe
+    runs = 1 if quick else 2
+    repeats = 1 if quick else 2
+    groups = runs * len(CARDS)
     load = os.getloadavg()[0]
+    variants: dict[str, tuple[Path, dict]] = {"grouped": (ROOT, {}),
+                                               "per flight": (ROOT, {"group": False})}
+    base = os.environ.get("BENCH_BASELINE_TREE")
+    if base:
+        variants["baseline"] = (Path(base).resolve(), {})
+    figures: dict[str, list[dict]] = {name: [] for name in variants}
+    for _ in range(repeats):
+        for name, (tree, kwargs) in variants.items():
+            figures[name].append(_fly(tree, runs, 0, kwargs))
     rows: list[dict] = []
-    cpu: dict[str, float] = {}
-    with tempfile.TemporaryDirectory(prefix="bench-campaign-") as tmp:
-        for policy in ("nominal", "visafe"):
-            spec = BatchSpec(cards=CARDS, runs=runs, perception=perception, keep_logs=0,
-                             policies=(policy,))
-            cpu0, wall0 = time.process_time(), time.perf_counter()
-            s = run_batch(spec, Path(tmp) / policy, workers=0, progress=False, echo=_quiet)
-            used, wall = time.process_time() - cpu0, time.perf_counter() - wall0
-            cpu[policy] = used / max(s.ran, 1)
-            rows.append({"benchmark": f"campaign flight CPU time, {policy} (serial)",
-                         "value": cpu[policy], "unit": "s",
-                         "note": f"{s.ran} flights of {', '.join(CARDS)}, {perception}; "
-                                 f"wall {wall:.1f} s; load avg {load:.1f}"})
-    ideal = (n_nominal * cpu["nominal"] + n_visafe * cpu["visafe"]) / 2 / 60.0
-    rows.append({"benchmark": "24,000-run campaign on 2 idle cores (from CPU time)",
-                 "value": ideal, "unit": "min",
-                 "note": f"{rows_total} runs = {flights} flights ({n_nominal} nominal shared "
-                         f"across weathers + {n_visafe} ViSafe); goal < {GOAL_MIN:g} min: "
-                         f"{'met' if ideal < GOAL_MIN else 'NOT met'}"})
-    spec = BatchSpec(cards=CARDS, runs=runs, perception=perception, keep_logs=0)
-    engines = ["local"]
-    try:
-        import ray  # noqa: F401
-        engines.append("ray")
-    except ImportError:
-        rows.append({"benchmark": "campaign batch, ray engine", "value": "n/a", "unit": "",
-                     "note": "ray not installed (pip install 'visafe-sim[ray]')"})
+    cpu = {name: statistics.median(f["cpu_s"] for f in figs) for name, figs in figures.items()}
+    first = {name: figs[0] for name, figs in figures.items()}
+    slice_note = (f"{', '.join(CARDS)} x 10 weathers x runs 0..{runs - 1}, surrogate: "
+                  f"{first['grouped']['rows']} rows, {first['grouped']['flights']} flights in "
+                  f"{groups} groups; serial, median of {repeats}; load avg {load:.1f}")
+    for name in variants:
+        f = first[name]
+        errors = f" ({f['errors']} errors)" if f["errors"] else ""
+        label = f"baseline tree {variants[name][0]}" if name == "baseline" else "this tree"
+        rows.append({"benchmark": f"campaign slice CPU, {name}", "value": cpu[name], "unit": "s",
+                     "note": f"{label}; {slice_note}{errors}"})
+    for name in variants:
+        minutes = cpu[name] / groups * CAMPAIGN_GROUPS / 2 / 60.0
+        rows.append({"benchmark": f"24,000-run campaign on 2 idle cores (from CPU), {name}",
+                     "value": minutes, "unit": "min",
+                     "note": f"slice CPU / {groups} groups x {CAMPAIGN_GROUPS} / 2; goal < "
+                             f"{GOAL_MIN:g} min: {'met' if minutes < GOAL_MIN else 'NOT met'}"})
+    for name in [n for n in variants if n != "grouped"]:
+        rows.append({"benchmark": f"campaign speed-up, grouped vs {name}",
+                     "value": cpu[name] / cpu["grouped"], "unit": "x",
+                     "note": "CPU of the same slice, measured in this run"})
+    digests = {f["digest"] for figs in figures.values() for f in figs}
+    rows.append({"benchmark": "campaign slice: results identical across variants",
+                 "value": "yes" if len(digests) == 1 else "NO", "unit": "",
+                 "note": f"sha256 of every row's result JSON, {sum(map(len, figures.values()))} "
+                         f"slices flown ({', '.join(variants)})"})
     ceiling = machine_scaling()
     rows.append({"benchmark": "machine: 2 independent CPU-bound processes vs 1", "value": ceiling,
                  "unit": "x", "note": "pure-Python loop; the ceiling of any 2-worker speed-up "
                                       "on this machine"})
-    for engine in engines:
-        rates: dict[int, float] = {}
-        for workers in (1, 2):
-            with tempfile.TemporaryDirectory(prefix="bench-campaign-") as tmp:
-                start = time.perf_counter()
-                s = run_batch(spec, Path(tmp) / "b", workers=workers, engine=engine,
-                              progress=False, echo=_quiet)
-                wall = time.perf_counter() - start
-            label = f"{workers} {engine} worker(s)"
-            if s.errors:
-                rows.append({"benchmark": f"campaign batch, {label}", "value": "n/a",
-                             "unit": "", "note": f"{s.errors} runs failed: {s.error_samples[:1]}"})
-                continue
-            rates[workers] = s.steady_runs_per_s
-            startup = wall - s.first_to_last_s - 1.0 / max(s.steady_runs_per_s, 1e-9)
-            rows.append({
-                "benchmark": f"campaign batch, {label}",
-                "value": s.steady_runs_per_s, "unit": "flights/s",
-                "note": f"{s.ran} flights ({', '.join(CARDS)} x nominal+visafe, {perception}); "
-                        f"wall {wall:.1f} s incl. ~{max(startup, 0.0):.1f} s start-up; "
-                        f"load avg {os.getloadavg()[0]:.1f}",
-            })
-            minutes = flights / s.steady_runs_per_s / 60.0
-            rows.append({
-                "benchmark": f"24,000-run campaign at that rate, {label}",
-                "value": minutes, "unit": "min",
-                "note": f"{flights} flights / rate; goal < {GOAL_MIN:g} min: "
-                        f"{'met' if minutes < GOAL_MIN else 'NOT met'}",
-            })
-        if 1 in rates and 2 in rates:
-            goal = "; goal >= 1.8x" if engine == "ray" else ""
-            rows.append({"benchmark": f"campaign batch speed-up, 2 vs 1 {engine} workers",
-                         "value": rates[2] / rates[1], "unit": "x",
-                         "note": f"2 cores (load avg at start {load:.1f}){goal}"})
+    two = _fly(ROOT, runs, 2, {})
+    minutes = two["wall_s"] / groups * CAMPAIGN_GROUPS / 60.0
+    rows.append({"benchmark": "campaign slice wall, 2 local workers, grouped",
+                 "value": two["wall_s"], "unit": "s",
+                 "note": f"{two['flights']} flights incl. the workers' start-up; load avg "
+                         f"{os.getloadavg()[0]:.1f}"})
+    rows.append({"benchmark": "24,000-run campaign at that rate, 2 local workers",
+                 "value": minutes, "unit": "min",
+                 "note": f"slice wall / {groups} groups x {CAMPAIGN_GROUPS} (start-up counted "
+                         f"in every slice: pessimistic); goal < {GOAL_MIN:g} min: "
+                         f"{'met' if minutes < GOAL_MIN else 'NOT met'}"})
     return rows

@@ -131,6 +131,14 @@ class EmbeddedOwnship:
             ac.step()
             self._tick += period
 
+    def state_floats(self) -> tuple[float, ...]:
+        """The truth state as 12 plain floats, the values :meth:`odometry` holds, without arrays.
+
+        p_ned m, v_ned m/s, roll/pitch/yaw rad, body rates p, q, r rad/s (the loop reads it
+        every physics step and builds the odometry only where something reads it).
+        """
+        return self.aircraft.read_state_floats()
+
     def odometry(self) -> OwnshipOdometry:
         """Truth state of the model; time_s is the encounter clock (tick / 600 Hz), s."""
         a = np.array(self.aircraft.read_state_floats())  # one allocation; fields are views

@@ -359,9 +359,12 @@ def run_encounter(
     simulated_tick = 0  # the last tick the ownship and the metrics reached
     # nominal runs whose log nobody keeps: no perception or fusion (nothing reads them)
     sensing = policy != "nominal" or keep_log or companion is not None
+    # an ownship that gives its state as plain floats (the embedded one) is read so at every
+    # physics step; its odometry is built only at the ticks that read it (own None till then)
+    own_floats: Callable[[], tuple[float, ...]] | None = getattr(ownship, "state_floats", None)
     try:
         ownship.reset(ic.p_own_ned, ic.v_own_ned, ic.chi_own_rad, 0)
-        own = ownship.odometry()
+        own: OwnshipOdometry | None = ownship.odometry()
         # the intruder's truth: plain floats every physics tick (metrics, log); the
         # AircraftState only where perception needs one (it costs ~10 us to build)
         floats_of = [a.read_state_floats() for a in intruders]
@@ -378,15 +381,18 @@ def run_encounter(
             if tick % perception_p == 0 and (sensing or on_frame is not None):
                 if int_states is None:
                     int_states = [a.state() for a in intruders]
+                own = own or ownship.odometry()
                 own_truth = _own_state(own)
                 if sensing:
                     perception.sense(tick, t, own_truth, int_states)
                 if on_frame is not None:
                     on_frame(t, own_truth, int_states)
             if sensing and tick % fusion_p == 0:
+                own = own or ownship.odometry()
                 odo = odo or _odometry(own)
                 estimates = perception.estimates(tick, t, odo)
             if tick % control_p == 0:
+                own = own or ownship.odometry()
                 odo = odo or _odometry(own)
                 u_nom = nominal.command(odo)
                 h = bound = slack = nan
@@ -437,19 +443,24 @@ def run_encounter(
                 ))
             if tick % physics_p == 0:
                 if schedules:
-                    own_pv = (*own.p_ned.tolist(), *own.v_ned.tolist())
+                    own_pv = (*own_p, *own_v)
                     for k, flight in schedules:
                         flight.update(t, own_pv, floats_of[k])
                 for airframe in intruders:
                     airframe.step()
                 ownship.advance_to(tick + physics_p)
-                own = ownship.odometry()
+                if own_floats is None:
+                    own = ownship.odometry()
+                    own_p, own_v = own.p_ned.tolist(), own.v_ned.tolist()
+                else:
+                    own = None
+                    own_f = own_floats()
+                    own_p, own_v = list(own_f[0:3]), list(own_f[3:6])
                 odo = None
                 floats_of = [a.read_state_floats() for a in intruders]
                 int_floats = floats_of[0]
                 int_states = None
                 t_next = (tick + physics_p) / TICK_HZ
-                own_p, own_v = own.p_ned.tolist(), own.v_ned.tolist()
                 for m, f in zip(metrics_of, floats_of, strict=True):
                     m.update(t_next, own_p, own_v, f[0:3], f[3:6])
                 simulated_tick = tick + physics_p
