@@ -76,6 +76,7 @@ HORIZONS = ("above", "below")
 PERCEPTION_MODES = ("truth", "surrogate", "rendered")
 SETPOINT_BASES = ("odometry", "command", "lead")
 CBF_VARIANTS = ("paper", "backup")  # visafe.control.CBF_VARIANTS
+MIN_HORIZON_S = 30.0  # visafe.control.cbf.MIN_HORIZON_S
 INTRUDER_PLATFORMS = ("multirotor", "vtol", "c172")
 OWNSHIP_PLATFORMS = ("x6",)
 DISTRIBUTIONS = ("uniform", "normal")
@@ -243,6 +244,10 @@ class PerceptionCard:
     max_range_m: float = _f(0.0, 0.0, 20000.0, lo_open=True, hint=_D_MAX_HINT,
                             doc="truth mode's range, m")
     camera_pitch_deg: float = _f(25.0, -90.0, 90.0, doc="rig tilt up from the body x axis")
+    # surrogate / rendered: 0 (default) = the fusion deletes a track by its usual rules; > 0
+    # keeps a confirmed track that has left every camera's view on a constant-velocity
+    # prediction for up to this long after its last measurement (visafe/fusion/coasting.py)
+    coast_out_of_view_s: float = _f(0.0, 0.0, 60.0, doc="out-of-view coast of a confirmed track, s")
     # rendered mode: false (default) renders and detects only the cameras that may see an
     # intruder, drawing the others' false alarms from the calibrated surrogate (see
     # encounters.core.perception.rendered); true renders every active camera at every frame
@@ -284,6 +289,10 @@ class CBFCard:
     # "paper": the paper's barrier (default); "backup": the input-aware backup-manoeuvre barrier
     # (uses d_thr_m and lam only; see visafe/control/BARRIERS.md)
     variant: str = _choice("paper", CBF_VARIANTS, doc="the safety filter's barrier")
+    # "backup" only (0 = none): a margin on top of d_thr_m (the predicted closest approach is
+    # kept at d_thr_m + margin_m) and a horizon of the closest-approach search, s (>= 30)
+    margin_m: float = _f(0.0, 0.0, 1000.0, doc="backup barrier's margin on d_thr, m")
+    horizon_s: float = _f(0.0, 0.0, 3600.0, doc="backup barrier's horizon, s (0 = none)")
 
 
 @dataclass(frozen=True)
@@ -628,6 +637,11 @@ def _said(span: tuple[float, float, str]) -> str:
         f"{key} [{lo:g}, {hi:g}]"
 
 
+def _value_said(span: tuple[float, float, str]) -> str:
+    """The value, or [low, high] of a drawn one."""
+    return f"{span[0]:g}" if span[0] == span[1] else f"[{span[0]:g}, {span[1]:g}]"
+
+
 def _check_consistency(card: Card) -> Card:
     """The rules between keys, over the whole ``[low, high]`` box of the randomised ones."""
     src = card.source
@@ -638,6 +652,16 @@ def _check_consistency(card: Card) -> Card:
             raise CardError(src, f"randomise.{path}",
                             f"the card has {n_intruders} intruder{'s' if n_intruders > 1 else ''}; "
                             f"allowed intruder[0] .. intruder[{n_intruders - 1}]")
+    for key in ("margin_m", "horizon_s"):
+        span = _span(card, f"cbf.{key}")
+        if card.cbf.variant != "backup" and (span[0] != 0.0 or span[1] != 0.0):
+            raise CardError(src, span[2], f"{_value_said(span)} is used by the backup barrier only; "
+                            f"allowed: 0 with cbf.variant = {card.cbf.variant!r}, or set "
+                            "cbf.variant = \"backup\"")
+    horizon = _span(card, "cbf.horizon_s")
+    if horizon[0] < MIN_HORIZON_S and horizon[1] > 0.0:
+        raise CardError(src, horizon[2], f"{_value_said(horizon)} s is shorter than the backups' longest "
+                        f"turn; allowed: 0 (no horizon) or {MIN_HORIZON_S:g} .. 3600 s")
     latency_ticks = card.rates.perception_latency_s * TICK_HZ
     if abs(latency_ticks - round(latency_ticks)) > 1e-9:
         raise CardError(src, "rates.perception_latency_s",

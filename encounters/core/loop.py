@@ -138,7 +138,8 @@ def actuation_limits(card: Card) -> ActuationLimits:
 def avoidance_setup(card: Card, limits: ActuationLimits) -> AvoidanceSetup:
     """What the card's avoidance part is built with (the built-in CBF-QP's parameters)."""
     cbf = card.cbf
-    params = CBFParams(k=cbf.k, c=cbf.c, n=cbf.n, lam=cbf.lam, d_thr_m=cbf.d_thr_m)
+    params = CBFParams(k=cbf.k, c=cbf.c, n=cbf.n, lam=cbf.lam, d_thr_m=cbf.d_thr_m,
+                       margin_m=cbf.margin_m, horizon_s=cbf.horizon_s)
     return AvoidanceSetup(card.period_ticks(card.rates.control_hz) / TICK_HZ, limits, params,
                           cbf.slack_weight, cbf.variant)
 

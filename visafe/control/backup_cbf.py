@@ -51,12 +51,20 @@ from visafe.control.nominal import ActuationLimits
 ESCAPE_OFFSETS_RAD = np.radians(np.arange(0.0, 360.0, 30.0))
 """(12,) escape courses of the turning backups relative to the intruder's course, rad."""
 ARC_SAMPLES = 12
-"""Samples of each backup's arc (plus its start) searched for the closest approach."""
-_SAMPLES = np.linspace(0.0, 1.0, ARC_SAMPLES + 1)
-_I_SAMPLES = 1j * _SAMPLES
-_ROWS = np.arange(len(ESCAPE_OFFSETS_RAD))
+"""Samples per half turn of the two turning circles searched for the arcs' closest approach
+(7.5 deg of turn apart), besides each arc's start and end."""
+_OFFSETS = ESCAPE_OFFSETS_RAD.tolist()
+_N_ESC = len(_OFFSETS)
+_UNITS = [complex(math.cos(o), math.sin(o)) for o in _OFFSETS]  # e^{i offset}
+_COS_OFFSETS = [math.cos(o) for o in _OFFSETS]
+_ARC_STEP = complex(math.cos(math.pi / ARC_SAMPLES), math.sin(math.pi / ARC_SAMPLES))
+_N_OVER_PI = ARC_SAMPLES / math.pi
 _NEWTON_STEPS = 4
 _TWO_PI = 2.0 * math.pi
+
+
+def _first(item: tuple) -> float:
+    return item[0]
 
 
 def wrap_turn(angle_rad: float) -> float:
@@ -106,12 +114,22 @@ def closest_backup(
     v_int_n_mps: float,
     v_int_e_mps: float,
     omega_rad_s: float,
+    horizon_s: float = math.inf,
 ) -> tuple[float, float, float | None]:
     """The best backup and its closest approach: (d_min m, tau* s, chi_esc rad or None = hold).
 
-    The best backup has the largest least range over tau >= 0 (the first of equals: hold, then
-    the escape courses in order); tau* is where that least range is reached (arc samples
-    refined by Newton's method on p . p_dot, the straight part in closed form).
+    The best backup has the largest least range over 0 <= tau <= horizon_s (the first of
+    equals: hold, then the escape courses in order); tau* is where that least range is reached
+    (arc samples refined by Newton's method on p . p_dot, the straight part in closed form).
+    A finite horizon_s cuts the straight parts (hold's line and each turn's line after its
+    arc) at tau = horizon_s; the arcs are searched whole (horizon_s >= the longest turn,
+    cbf.MIN_HORIZON_S).
+
+    Plain floats and Python complex numbers N + iE, with a bound that skips most arcs: a
+    turning backup's least range is at most U = min(d, its straight part's least range)
+    (the arc starts at range d and ends where the straight part starts), so its arc samples
+    are computed only when U could beat the best found so far (candidates visited in order
+    of decreasing U). The answer is the exhaustive search's (every arc sampled).
     """
     r0n, r0e = d_m * math.cos(theta_rad), d_m * math.sin(theta_rad)
     vin, vie = v_int_n_mps, v_int_e_mps
@@ -120,48 +138,111 @@ def closest_backup(
     wn, we = vin - v_mps * c0, vie - v_mps * s0
     w2 = wn * wn + we * we
     tc = max(0.0, -(r0n * wn + r0e * we) / w2) if w2 > 0.0 else 0.0
-    best_d2 = (r0n + wn * tc) ** 2 + (r0e + we * tc) ** 2
-    best = (best_d2, tc, None, False)
-    # the turning backups, all at once: (C,) candidates x (M + 1,) arc samples, positions as
-    # complex numbers N + iE. Backup c turns by delta_c (= omega_c T1_c) at omega_c = sign
-    # (delta_c) Omega; at tau = T1_c s the ownship has moved (v / (i omega_c)) e^{i chi}
-    # (e^{i delta_c s} - 1), s in [0, 1] the arc's fraction
-    esc = math.atan2(vie, vin) + ESCAPE_OFFSETS_RAD
-    delta = np.remainder(esc - (chi_rad - math.pi), _TWO_PI) - math.pi  # as wrap_turn
-    t1 = np.abs(delta) * (1.0 / omega_rad_s)
-    rot = np.exp(np.multiply.outer(delta, _I_SAMPLES))  # e^{i delta s}
-    e0 = complex(c0, s0)
+    if tc > horizon_s:
+        tc = horizon_s
+    best_d2 = hold_d2 = (r0n + wn * tc) ** 2 + (r0e + we * tc) ** 2
+    hold_d = math.sqrt(best_d2)
+    # the turning backups' straight parts (closed form) and each one's bound U. Backup c turns
+    # by delta_c = omega_c T1_c at omega_c = sign(delta_c) Omega; at tau = T1_c s the ownship
+    # has moved (v / (i omega_c)) e^{i chi} (e^{i delta_c s} - 1), s in [0, 1] the arc's
+    # fraction, so p(s) = r0 + v_int T1 s + k (e^{i delta s} - 1), k = i e0 copysign(v / Omega)
+    chi_int = math.atan2(vie, vin)
+    base = math.pi - chi_rad
+    inv_om = 1.0 / omega_rad_s
+    r0 = complex(r0n, r0e)
     v_int = complex(vin, vie)
-    k = np.copysign(v_mps / omega_rad_s, delta) * (1j * e0)  # -(v / (i omega)) e^{i chi}
-    z = np.multiply.outer(t1, v_int * _SAMPLES)
-    z += complex(r0n, r0e)
-    z += k[:, None] * (rot - 1.0)
-    dist = np.abs(z)
-    j_arc = dist.argmin(axis=1)
-    d_arc = dist[_ROWS, j_arc]
-    # the straight part after the arc (course chi_e = the arc's end): closest approach
-    z1 = z[:, -1]
-    w = v_int - (v_mps * e0) * rot[:, -1]
-    tc_c = (z1 * w.conj()).real / np.maximum((w * w.conj()).real, 1e-300)
-    np.minimum(tc_c, 0.0, out=tc_c)
-    d_str = np.abs(z1 - w * tc_c)
-    d_min = np.minimum(d_arc, d_str)
-    c = int(d_min.argmax())
-    if d_min[c] ** 2 > best_d2:
-        on_arc = bool(d_arc[c] < d_str[c])
-        t1_c = float(t1[c])
-        tau_c = t1_c * float(_SAMPLES[j_arc[c]]) if on_arc else t1_c - float(tc_c[c])
-        best = (float(d_min[c]) ** 2, tau_c, float(esc[c]), on_arc)
-    d2_best, tau_s, chi_esc, on_arc = best
+    # e^{i chi_e} = e_int w_c (w_c = e^{i offset_c}): no trigonometry per candidate
+    e_int = complex(math.cos(chi_int), math.sin(chi_int))
+    e_rel = e_int * complex(c0, -s0)  # e^{i (chi_int - chi)}; e^{i delta_c} = e_rel w_c
+    ke = (v_mps * inv_om) * (1j * complex(c0, s0))
+    ve = v_mps * e_int
+    vv = vin * vin + vie * vie + v_mps * v_mps
+    vx = 2.0 * v_mps * math.hypot(vin, vie)
+    finite = horizon_s < math.inf
+    bounds = []
+    for c in range(_N_ESC):
+        delta = (_OFFSETS[c] + chi_int + base) % _TWO_PI - math.pi  # as wrap_turn
+        t1 = abs(delta) * inv_om
+        k = ke if delta >= 0.0 else -ke
+        z1 = r0 + v_int * t1 + k * (e_rel * _UNITS[c] - 1.0)
+        w = v_int - ve * _UNITS[c]
+        ww = vv - vx * _COS_OFFSETS[c]  # |w|^2
+        tcc = (z1.real * w.real + z1.imag * w.imag) / (ww if ww > 1e-300 else 1e-300)
+        if tcc > 0.0:
+            tcc = 0.0
+        if finite:
+            lo_tc = t1 - horizon_s if t1 < horizon_s else 0.0
+            if tcc < lo_tc:
+                tcc = lo_tc
+        d_str = abs(z1 - w * tcc)
+        bounds.append((d_str if d_str < d_m else d_m, c, delta, t1, k, z1, d_str, tcc))
+    cands = bounds
+    cands.sort(key=_first, reverse=True)
+    # the arcs: every left turn follows one circle and every right turn the other, each up to
+    # its own T1, so each circle is sampled once at tau_j = j dt (dt = pi / (Omega N), N =
+    # ARC_SAMPLES: 180 / N deg of turn apart), lazily, with running minima; a backup's arc
+    # minimum is its circle's running minimum over the samples before its T1, its start
+    # (range d) and its end (z1, exact)
+    dt = math.pi * inv_om / ARC_SAMPLES
+    v_dt = v_int * dt
+    circles = {True: [[d_m], [0], r0 - ke, ke, _ARC_STEP],
+               False: [[d_m], [0], r0 + ke, -ke, _ARC_STEP.conjugate()]}
+    bar, win = hold_d, None  # to beat: the hold backup, then the best turning backup
+    for cand in cands:
+        u_c, c = cand[0], cand[1]
+        if u_c < bar:
+            break
+        if win is not None and u_c == bar and c > win[1]:
+            continue
+        _, _, delta, t1, _, z1, d_str, tcc = cand
+        m = math.ceil(abs(delta) * _N_OVER_PI) - 1  # samples strictly inside the arc
+        if m > ARC_SAMPLES - 1:
+            m = ARC_SAMPLES - 1
+        circle = circles[delta >= 0.0]
+        pmin, parg = circle[0], circle[1]
+        j = len(pmin)
+        if j <= m:  # extend this circle's samples to m
+            a0, q, step = circle[2], circle[3], circle[4]  # q = k e^{i omega tau_(j-1)}
+            dmin, jmin = pmin[-1], parg[-1]
+            while j <= m:
+                q *= step
+                dj = abs(a0 + v_dt * j + q)
+                if dj < dmin:
+                    dmin, jmin = dj, j
+                pmin.append(dmin)
+                parg.append(jmin)
+                j += 1
+            circle[3] = q
+        if m > 0:
+            d_arc, j_arc = pmin[m], parg[m]
+        else:
+            d_arc, j_arc = d_m, 0
+        dz1 = abs(z1)
+        if dz1 < d_arc:
+            d_arc, j_arc = dz1, -1  # the arc's end
+        d_min = d_arc if d_arc < d_str else d_str
+        if win is None or d_min > win[0] or (d_min == win[0] and c < win[1]):
+            win = (d_min, c, delta, t1, d_arc < d_str, j_arc, tcc)
+            if d_min > bar:
+                bar = d_min
+    tau_s, chi_esc, on_arc = tc, None, False
+    if win is not None and win[0] ** 2 > best_d2:
+        d_min, c, delta_c, t1_c, on_arc, j_arc, tcc = win
+        chi_esc = chi_int + _OFFSETS[c]
+        if on_arc:
+            tau_s = t1_c if j_arc < 0 else j_arc * dt
+        else:
+            tau_s = t1_c - tcc
+        best_d2 = d_min**2
+    d2_best = best_d2
     if on_arc:  # refine the arc's sampled minimum: Newton on g = p . p_dot in its bracket
-        om_c, t_end = math.copysign(omega_rad_s, float(delta[c])), float(t1[c])
-        step = t_end / ARC_SAMPLES
-        lo, hi = max(0.0, tau_s - step), min(t_end, tau_s + step)
+        om_c, t_end = math.copysign(omega_rad_s, delta_c), t1_c
+        lo, hi = max(0.0, tau_s - dt), min(t_end, tau_s + dt)
         kc = v_mps / om_c
         tau_sampled = tau_s
         for _ in range(_NEWTON_STEPS):
-            a = chi_rad + om_c * tau_s
-            sa, ca = math.sin(a), math.cos(a)
+            a_ = chi_rad + om_c * tau_s
+            sa, ca = math.sin(a_), math.cos(a_)
             pn = r0n + vin * tau_s - kc * (sa - s0)
             pe = r0e + vie * tau_s - kc * (c0 - ca)
             qn, qe = vin - v_mps * ca, vie - v_mps * sa  # p_dot
@@ -170,13 +251,15 @@ def closest_backup(
             if dg <= 0.0:
                 break
             tau_s = min(max(tau_s - g / dg, lo), hi)
-        a = chi_rad + om_c * tau_s
-        pn = r0n + vin * tau_s - kc * (math.sin(a) - s0)
-        pe = r0e + vie * tau_s - kc * (c0 - math.cos(a))
+        a_ = chi_rad + om_c * tau_s
+        pn = r0n + vin * tau_s - kc * (math.sin(a_) - s0)
+        pe = r0e + vie * tau_s - kc * (c0 - math.cos(a_))
         if pn * pn + pe * pe < d2_best:
             d2_best = pn * pn + pe * pe
         else:  # Newton did not improve on the sample: keep it
             tau_s = tau_sampled
+        if d2_best <= hold_d2:  # refined below the hold backup, which is exact: hold wins
+            return hold_d, tc, None
     return math.sqrt(d2_best), tau_s, chi_esc
 
 
@@ -227,8 +310,12 @@ def backup_row_scalars(
     lam: float,
     d_thr_m: float,
     limits: ActuationLimits,
+    horizon_s: float = math.inf,
 ) -> tuple[float, float, float, float, float, float | None]:
     """The backup barrier's row for one intruder with plain floats (the filter's hot path).
+
+    d_thr_m is the separation protected (the filter passes d_thr plus its margin, m);
+    horizon_s the closest-approach horizon (inf = none), s.
 
     Returns:
         (h m, row0, row1, bound, tau* s, chi_esc rad or None): the condition is
@@ -236,7 +323,7 @@ def backup_row_scalars(
     """
     omega = limits.chi_dot_limit(v_own_mps)
     d_min, tau_s, chi_esc = closest_backup(
-        d_m, theta_rad, v_own_mps, chi_own_rad, v_int_n_mps, v_int_e_mps, omega
+        d_m, theta_rad, v_own_mps, chi_own_rad, v_int_n_mps, v_int_e_mps, omega, horizon_s
     )
     h = d_thr_m - d_min
     r0n, r0e = d_m * math.cos(theta_rad), d_m * math.sin(theta_rad)

@@ -26,6 +26,10 @@ import numpy as np
 
 from visafe.control.errors import ControlError
 
+MIN_HORIZON_S = 30.0
+"""Least closest-approach horizon of the backup barrier, s: longer than any backup's turn
+(at most pi / Omega(v_max) = 11.3 s on the default box), so every arc is searched whole."""
+
 
 @dataclass(frozen=True)
 class CBFParams:
@@ -37,6 +41,11 @@ class CBFParams:
         n: exponent of the distance terms, dimensionless (0 < n).
         lam: class-K gain of the condition h_dot <= -lam h, 1/s (> 0).
         d_thr_m: separation the barrier protects, m (> 0); set by the card.
+        margin_m: the "backup" barrier's margin on top of d_thr, m (>= 0; 0 = none): it
+            keeps the predicted closest approach at d_thr + margin (BARRIERS.md, section 2).
+            Not used by the paper's barrier.
+        horizon_s: the "backup" barrier's closest-approach horizon, s (0 = none, else >=
+            ``MIN_HORIZON_S``). Not used by the paper's barrier.
     """
 
     k: float = 0.2
@@ -44,6 +53,8 @@ class CBFParams:
     n: float = 0.3
     lam: float = 0.2
     d_thr_m: float = 30.0
+    margin_m: float = 0.0
+    horizon_s: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("k", "n", "lam", "d_thr_m"):
@@ -52,6 +63,13 @@ class CBFParams:
                 raise ControlError(f"CBFParams: {name} must be finite and > 0, got {val}")
         if not math.isfinite(self.c):
             raise ControlError(f"CBFParams: c must be finite, got {self.c}")
+        if not (math.isfinite(self.margin_m) and self.margin_m >= 0.0):
+            raise ControlError(f"CBFParams: margin_m must be finite and >= 0, got {self.margin_m}")
+        if not (self.horizon_s == 0.0 or MIN_HORIZON_S <= self.horizon_s < math.inf):
+            raise ControlError(
+                f"CBFParams: horizon_s must be 0 (none) or finite and >= {MIN_HORIZON_S}, "
+                f"got {self.horizon_s}"
+            )
 
 
 @dataclass(frozen=True)

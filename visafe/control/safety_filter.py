@@ -282,7 +282,7 @@ class SafetyFilter:
             eps: OSQP's eps_abs and eps_rel (solutions are also polished).
             max_extrapolation_s: longest propagation of an estimate to the odometry's time, s.
             variant: the barrier, one of :data:`CBF_VARIANTS`. "paper" uses every field of
-                params; "backup" uses params.d_thr_m and params.lam (its h is in metres) and
+                params; "backup" uses params.d_thr_m, margin_m, horizon_s and lam (its h is in metres) and
                 the limits' course-rate bound (its backup manoeuvres turn at it).
         """
         if variant not in CBF_VARIANTS:
@@ -308,6 +308,9 @@ class SafetyFilter:
         self.max_extrapolation_s = float(max_extrapolation_s)
         self.variant = variant
         self._backup = variant == "backup"
+        # the backup barrier's protected separation (d_thr + margin, m) and horizon (s)
+        self._backup_d_m = self.params.d_thr_m + self.params.margin_m
+        self._backup_horizon_s = self.params.horizon_s or math.inf
         m = max_intruders
         settings = {
             "verbose": False,
@@ -396,8 +399,8 @@ class SafetyFilter:
                 continue
             if self._backup:
                 h, r0, r1, bnd, _, _ = backup_row_scalars(
-                    d, th, v_own, chi_own, vin, vie, self.params.lam, self.params.d_thr_m,
-                    self.limits,
+                    d, th, v_own, chi_own, vin, vie, self.params.lam, self._backup_d_m,
+                    self.limits, self._backup_horizon_s,
                 )
             else:
                 h, _, _, r0, r1, bnd = cbf_row_scalars(

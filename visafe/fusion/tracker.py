@@ -16,6 +16,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from visafe.fusion.associator import AngularGatingAssociator, Associator
+from visafe.fusion.coasting import OutOfViewCoaster
 from visafe.fusion.deleter import (
     CompositeDeleter,
     CovarianceDeleter,
@@ -130,6 +131,10 @@ class MultiViewTracker:
             their capture time, s. Default 1.0.
         unprojector, angle_predictor, range_predictor, angle_updater, range_updater,
         associator, initiator, deleter: the roles; None builds the defaults from ``noise``.
+        coast_out_of_view_s: 0 (default) deletes every track by the deleter's rules alone;
+            > 0 keeps a confirmed track whose predicted position has left every camera's
+            field of view on a world constant-velocity prediction for up to this long after
+            its last measurement, s (:mod:`visafe.fusion.coasting`).
     """
 
     def __init__(
@@ -147,6 +152,7 @@ class MultiViewTracker:
         associator: Associator | None = None,
         initiator: Initiator | None = None,
         deleter: Deleter | None = None,
+        coast_out_of_view_s: float = 0.0,
     ) -> None:
         if not cameras:
             raise FusionError("cameras: empty; allowed: at least one CameraModel")
@@ -183,6 +189,14 @@ class MultiViewTracker:
         self._next_track_id = 1
         self._last_frame_s: dict[int, float] = {}
         self._range_gate2 = n.range_gate_sigma * n.range_gate_sigma
+        if not (math.isfinite(coast_out_of_view_s) and coast_out_of_view_s >= 0.0):
+            raise FusionError(
+                f"coast_out_of_view_s: {coast_out_of_view_s!r}; allowed: a finite value >= 0"
+            )
+        self._coaster = (
+            OutOfViewCoaster(cameras, coast_out_of_view_s) if coast_out_of_view_s > 0.0 else None
+        )
+        self._coasting: dict[int, IntruderEstimate] = {}
 
     @property
     def tracks(self) -> tuple[Track, ...]:
@@ -198,6 +212,9 @@ class MultiViewTracker:
         self._odometry_at_key = math.nan
         self._last_frame_s.clear()
         self._next_track_id = 1
+        if self._coaster is not None:
+            self._coaster.reset()
+            self._coasting = {}
 
     def update(
         self, image_tracks: Sequence[ImageTrack], odometry: Odometry, time_s: float
@@ -237,6 +254,8 @@ class MultiViewTracker:
         for t in self._tracks:
             t.angle_now = predict_angle(t.angle, time_s)
             t.range_now = predict_range(t.range, time_s)
+        if self._coaster is not None:
+            return self._coast_and_delete(odometry, time_s)
         doomed = self._deleter.delete_tracks(self._tracks, time_s)
         if doomed:
             ids = {t.track_id for t in doomed}
@@ -249,6 +268,62 @@ class MultiViewTracker:
             _estimate(t.angle_now, t.range_now, v_n, v_e, t.track_id, time_s, t.confirmed)  # type: ignore[arg-type]
             for t in self._tracks
         ]
+
+    @property
+    def coasting_ids(self) -> tuple[int, ...]:
+        """Ids of the tracks coasting out of view at the latest fusion step."""
+        return tuple(self._coasting)
+
+    def _coast_and_delete(self, odometry: Odometry, time_s: float) -> list[IntruderEstimate]:
+        """Deletion and estimates with out-of-view coasting (:mod:`visafe.fusion.coasting`).
+
+        A confirmed track measured since its anchor is re-anchored from its estimate now; one
+        not measured since, whose anchored prediction is out of every view, coasts (its
+        estimate is the prediction; deleted once its last measurement is older than the coast
+        time); every other track goes to the deleter as without coasting.
+        """
+        coaster = self._coaster
+        assert coaster is not None
+        v_n, v_e = odometry.v_ned[:2].tolist()
+        fresh: dict[int, IntruderEstimate] = {}
+        coasting: dict[int, IntruderEstimate] = {}
+        expired: list[Track] = []
+        judged: list[Track] = []
+        for t in self._tracks:
+            if not t.confirmed:
+                judged.append(t)
+                continue
+            anchor = coaster.anchor(t.track_id)
+            if anchor is None or t.last_update_s > anchor.last_update_s:
+                est = _estimate(t.angle_now, t.range_now, v_n, v_e, t.track_id, time_s, True)  # type: ignore[arg-type]
+                vi = est.v_int_ne.tolist()
+                coaster.set_anchor(t.track_id, t.last_update_s, time_s, odometry, est.d_m,
+                                   est.theta_rad, est.dz_m, (vi[0], vi[1]))
+                fresh[t.track_id] = est
+                judged.append(t)
+            elif coaster.out_of_view(t.track_id, odometry, time_s):
+                if time_s - t.last_update_s > coaster.coast_s:
+                    expired.append(t)
+                else:
+                    coasting[t.track_id] = IntruderEstimate(
+                        **coaster.estimate_fields(t.track_id, odometry, time_s))  # type: ignore[arg-type]
+            else:
+                judged.append(t)
+        doomed = expired + self._deleter.delete_tracks(judged, time_s)
+        if doomed:
+            ids = {t.track_id for t in doomed}
+            for t in doomed:
+                self._associator.forget(t)
+                coaster.forget(t.track_id)
+            self._tracks = [t for t in self._tracks if t.track_id not in ids]
+        self._coasting = coasting
+        out = []
+        for t in self._tracks:
+            est = coasting.get(t.track_id) or fresh.get(t.track_id)
+            if est is None:
+                est = _estimate(t.angle_now, t.range_now, v_n, v_e, t.track_id, time_s, t.confirmed)  # type: ignore[arg-type]
+            out.append(est)
+        return out
 
     def _fresh(self, image_tracks: Sequence[ImageTrack]) -> list[ImageTrack]:
         fresh = []

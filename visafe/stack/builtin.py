@@ -78,7 +78,8 @@ class MultiViewTrackerPart:
         from visafe.fusion import MultiViewTracker
 
         self.tracker = MultiViewTracker(list(setup.cameras), setup.fusion_noise,
-                                        frame_period_s=setup.frame_period_s)
+                                        frame_period_s=setup.frame_period_s,
+                                        coast_out_of_view_s=setup.coast_out_of_view_s)
 
     def track(
         self, image_tracks: Sequence[ImageTrack], odometry: Odometry, time_s: float

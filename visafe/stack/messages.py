@@ -56,11 +56,15 @@ class TrackerSetup:
         frame_period_s: detector frame period per camera, s.
         fusion_noise: the built-in fusion's noise parameters (None = its defaults); a
             plug-in may read the detector's angular and range noise from it.
+        coast_out_of_view_s: how long the built-in fusion keeps a confirmed track that has
+            left every camera's view on a constant-velocity prediction, s (0 = not at all;
+            see visafe.fusion.coasting).
     """
 
     cameras: tuple[CameraModel, ...]
     frame_period_s: float = 1.0 / 8.0
     fusion_noise: FusionNoise | None = None
+    coast_out_of_view_s: float = 0.0
 
 
 @dataclass(frozen=True)

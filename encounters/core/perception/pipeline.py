@@ -83,7 +83,8 @@ class SurrogatePipeline:
                                            active_camera_ids=card.perception.cameras,
                                            frame_rate_hz=card.rates.perception_hz)
         self._tracker_spec = card.stack.tracker
-        setup = TrackerSetup(tuple(cameras), 1.0 / card.rates.perception_hz, model.fusion_noise())
+        setup = TrackerSetup(tuple(cameras), 1.0 / card.rates.perception_hz, model.fusion_noise(),
+                             card.perception.coast_out_of_view_s)
         self._tracker = (tracker_factory(setup) if tracker_factory is not None
                          else build("tracker", self._tracker_spec, setup))
         self._tracker_spec = getattr(self._tracker, "label", self._tracker_spec)

@@ -225,7 +225,8 @@ class RenderedPipeline:
         self._detector = (detector_factory(det_setup) if detector_factory is not None
                           else build("detector", self._detector_spec, det_setup))
         self._previous: dict[int, CameraFrame | None] = {c: None for c in self._cameras}
-        trk_setup = TrackerSetup(active, self._frame_period_s, self._model.fusion_noise())
+        trk_setup = TrackerSetup(active, self._frame_period_s, self._model.fusion_noise(),
+                                 card.perception.coast_out_of_view_s)
         self._tracker = (tracker_factory(trk_setup) if tracker_factory is not None
                          else build("tracker", self._tracker_spec, trk_setup))
         # a companion names itself in the checks' messages
