@@ -1,7 +1,7 @@
 """Parametric encounter models: a documented distribution over encounters, drawn as cards.
 
 A model file (TOML, package data in ``encounters/campaign/encounter_models/`` or a user's
-path) has three parts:
+path) has three parts (and an optional fourth):
 
 - ``[model]``: ``name`` (a card-id prefix), ``description``, ``sources`` (a list of strings:
   where the numbers come from) and ``nmac`` (a sentence saying which NMAC volume the cards use);
@@ -14,12 +14,23 @@ path) has three parts:
   (``mean``, ``std``, ``low``, ``high``: a normal *truncated* to [low, high], so that its
   density is exact) or ``"categorical"`` (``values``, ``weights``; weights are normalised).
   With ``given = "other.variable"`` the parameters are in ``[variable.by.<category>]``.
-  An optional ``proposal`` table (same keys as the variable's distribution, same support,
-  plus ``mix``) is the importance-sampling proposal of that variable
+  An optional ``proposal`` table (a uniform or normal distribution, its support inside the
+  model's, plus ``mix``) is the importance-sampling proposal of that variable
   (:mod:`encounters.campaign.importance`): a *defensive mixture* (Hesterberg 1995),
   q = mix q_c + (1 - mix) p of the concentrated distribution q_c and the model's p, so that
-  the weight p / q never exceeds 1 / (1 - mix) (``mix`` in [0, 1), default 0.5); a proposal
-  without the model's part would give huge weights wherever its tails are lighter.
+  the weight p / q never exceeds 1 / (1 - mix) (``mix`` in [0, 1), default 0.5), also where
+  q_c is zero (outside a narrower support); a proposal without the model's part would give
+  huge weights wherever its tails are lighter.
+- ``[proposal]`` (optional): ``mix = a`` in (0, 1) makes the proposal a *joint* defensive
+  mixture, q = a prod_i q_i + (1 - a) p: with probability a every variable is drawn from its
+  own proposal q_i (the product of the variables' mixtures above), else the whole encounter
+  from the model. Then no weight exceeds 1 / (1 - a), however many variables are
+  concentrated (a product of per-variable mixtures bounds it only by the product of theirs).
+- ``[proposals.<name>]`` (optional, any number): named proposals, one per event of interest
+  (``visafe-sim sample MODEL --proposal <name>``): ``reason``, ``mix`` (the joint a above,
+  default 1) and ``[proposals.<name>.variables.<variable>]`` tables (as a variable's
+  ``proposal``, with its own ``mix``). A named proposal replaces the per-variable ``proposal``
+  tables: the variables it does not name are drawn from the model under it.
 
 Derived variables (:data:`DERIVED`) write several card keys:
 
@@ -166,12 +177,29 @@ class Variable:
 
 
 @dataclass(frozen=True)
+class NamedProposal:
+    """A named importance-sampling proposal of a model (file ``[proposals.<name>]``).
+
+    mix: weight a of the joint concentrated part (see :class:`EncounterModel`); reason: why
+    these numbers; variables: (variable name, concentrated distributions per category, the
+    variable's own mix) for each variable it concentrates; the others are drawn from the model.
+    """
+
+    mix: float
+    reason: str
+    variables: tuple[tuple[str, tuple[tuple[str, Marginal], ...], float], ...]
+
+
+@dataclass(frozen=True)
 class EncounterModel:
     """A parametric encounter model (see the module docstring).
 
     name: card-id prefix; description, sources, nmac: documentation; card: the fixed card
     mapping under every draw; variables: in drawing order; source: the file it came from;
-    fixed: variable name -> value for variables held fixed by ``--set`` (conditioning).
+    fixed: variable name -> value for variables held fixed by ``--set`` (conditioning);
+    proposal_mix: weight a of the concentrated part of a joint defensive proposal
+    q = a prod_i q_i + (1 - a) p (file ``[proposal] mix``; 1.0 = the product of the
+    variables' own mixtures q_i alone).
     """
 
     name: str
@@ -182,6 +210,8 @@ class EncounterModel:
     variables: tuple[Variable, ...]
     source: str
     fixed: tuple[tuple[str, float | str], ...] = ()
+    proposal_mix: float = 1.0  # in (0, 1]
+    named_proposals: tuple[tuple[str, NamedProposal], ...] = ()
 
     @property
     def continuous(self) -> tuple[Variable, ...]:
@@ -195,9 +225,27 @@ class EncounterModel:
                 return v
         raise KeyError(name)
 
+    def with_proposal(self, name: str) -> EncounterModel:
+        """The model with its proposal replaced by the named one ("default": unchanged)."""
+        if name == "default":
+            return self
+        table = dict(self.named_proposals)
+        if name not in table:
+            raise CardError(self.source, "proposals", f"no proposal {name!r}; allowed: "
+                                                      + ", ".join(["default", *table]))
+        prop = table[name]
+        changes = {n: (q, mix) for n, q, mix in prop.variables}
+        variables = tuple(
+            dataclasses.replace(v, proposals=changes[v.name][0], mix=changes[v.name][1])
+            if v.name in changes else dataclasses.replace(v, proposals=v.marginals, mix=0.0)
+            for v in self.variables)
+        return dataclasses.replace(self, variables=variables, proposal_mix=prop.mix)
+
     def draw(self, rng: np.random.Generator, proposal: bool = False) -> dict[str, float | str]:
         """One draw of every variable (from the proposal when ``proposal``), fixed ones included."""
         fixed = dict(self.fixed)
+        if proposal and self.proposal_mix < 1.0:
+            proposal = float(rng.uniform()) < self.proposal_mix
         out: dict[str, float | str] = {}
         for v in self.variables:
             out[v.name] = fixed[v.name] if v.name in fixed else v.draw_value(out, rng, proposal)
@@ -210,7 +258,12 @@ class EncounterModel:
         proposal, so it is left out of both.
         """
         fixed = dict(self.fixed)
-        return float(sum(v.log_pdf(draw, proposal) for v in self.variables if v.name not in fixed))
+        free = [v for v in self.variables if v.name not in fixed]
+        lq = float(sum(v.log_pdf(draw, proposal) for v in free))
+        if not proposal or self.proposal_mix >= 1.0:
+            return lq
+        lp = float(sum(v.log_pdf(draw) for v in free))
+        return float(np.logaddexp(math.log(self.proposal_mix) + lq, math.log1p(-self.proposal_mix) + lp))
 
     def card_mapping(self, draw: Mapping[str, float | str], card_id: str, seed: int) -> dict[str, Any]:
         """The card (as a TOML mapping) of one draw: the fixed ``[card]`` part plus the draw."""
@@ -326,6 +379,37 @@ def _marginal(src: str, key: str, raw: Any, kind: str) -> Marginal:
     return m
 
 
+def _proposal(src: str, where_key: str, prop: Any, marginals: tuple[tuple[str, Marginal], ...],
+              given: str, kind: str) -> tuple[tuple[tuple[str, Marginal], ...], float]:
+    """(concentrated distributions per category, mix) of one variable's proposal table."""
+    mix = prop.get("mix", 0.5) if isinstance(prop, Mapping) else 0.5
+    if isinstance(mix, bool) or not isinstance(mix, (int, float)) or not 0.0 < mix < 1.0:
+        raise CardError(src, f"{where_key}.mix", f"{mix!r}: allowed (0, 1), the weight of "
+                                                 "the concentrated part (the rest is the model)")
+    mix = float(mix)
+    if isinstance(prop, Mapping):
+        prop = {k: v for k, v in prop.items() if k != "mix"}
+    if given:
+        if not isinstance(prop, Mapping) or sorted(prop) != sorted(dict(marginals)):
+            raise CardError(src, where_key, f"expected one table per value of {given}")
+        proposals = tuple((c, _marginal(src, f"{where_key}.{c}", prop[c], kind))
+                          for c, _ in marginals)
+    else:
+        proposals = (("", _marginal(src, where_key, prop, kind)),)
+    for (c, m), (_, q) in zip(marginals, proposals, strict=True):
+        where = where_key + (f".{c}" if c else "")
+        if m.kind == "categorical":
+            if q.values != m.values or any(pq == 0 < pm for pm, pq in zip(m.weights, q.weights,
+                                                                           strict=True)):
+                raise CardError(src, where, "the proposal must have the same values and a "
+                                            "positive weight wherever the model has one")
+        elif not m.low <= q.low < q.high <= m.high:
+            raise CardError(src, where, f"the proposal's support [{q.low:g}, {q.high:g}] must "
+                                        f"lie inside the model's [{m.low:g}, {m.high:g}] (no "
+                                        "draw the model cannot make)")
+    return proposals, mix
+
+
 def _variable(src: str, index: int, raw: Any, seen: dict[str, Variable]) -> Variable:
     key = f"variable[{index}]"
     if not isinstance(raw, Mapping):
@@ -362,39 +446,52 @@ def _variable(src: str, index: int, raw: Any, seen: dict[str, Variable]) -> Vari
         if "by" in raw:
             raise CardError(src, f"{key}.by", "needs given = a categorical variable drawn before")
         marginals = (("", _marginal(src, key, {"kind": kind, **body}, kind)),)
-    proposals = marginals
-    mix = 0.0
+    proposals, mix = marginals, 0.0
     if "proposal" in raw:
-        prop = raw["proposal"]
-        mix = prop.get("mix", 0.5) if isinstance(prop, Mapping) else 0.5
-        if isinstance(mix, bool) or not isinstance(mix, (int, float)) or not 0.0 < mix < 1.0:
-            raise CardError(src, f"{key}.proposal.mix", f"{mix!r}: allowed (0, 1), the weight of "
-                                                        "the concentrated part (the rest is the model)")
-        mix = float(mix)
-        if isinstance(prop, Mapping):
-            prop = {k: v for k, v in prop.items() if k != "mix"}
-        if given:
-            if not isinstance(prop, Mapping) or sorted(prop) != sorted(dict(marginals)):
-                raise CardError(src, f"{key}.proposal", f"expected one table per value of {given}")
-            proposals = tuple((c, _marginal(src, f"{key}.proposal.{c}", prop[c], kind))
-                              for c, _ in marginals)
-        else:
-            proposals = (("", _marginal(src, f"{key}.proposal", prop, kind)),)
-        for (c, m), (_, q) in zip(marginals, proposals, strict=True):
-            where = f"{key}.proposal" + (f".{c}" if c else "")
-            if m.kind == "categorical":
-                if q.values != m.values or any(pq == 0 < pm for pm, pq in zip(m.weights, q.weights,
-                                                                               strict=True)):
-                    raise CardError(src, where, "the proposal must have the same values and a "
-                                                "positive weight wherever the model has one")
-            elif (q.low, q.high) != (m.low, m.high):
-                raise CardError(src, where, f"the proposal's support [{q.low:g}, {q.high:g}] must "
-                                            f"equal the model's [{m.low:g}, {m.high:g}] (finite "
-                                            "importance weights)")
+        proposals, mix = _proposal(src, f"{key}.proposal", raw["proposal"], marginals, given, kind)
     reason = raw.get("reason", "")
     if not isinstance(reason, str) or not reason.strip():
         raise CardError(src, f"{key}.reason", "missing; say where the numbers come from")
     return Variable(name, given, marginals, proposals, reason, mix)
+
+
+def _named_proposals(src: str, raw: Any, seen: Mapping[str, Variable]
+                     ) -> tuple[tuple[str, NamedProposal], ...]:
+    """The ``[proposals.<name>]`` tables: mix (joint, (0, 1]), reason, variables.<variable>."""
+    if not isinstance(raw, Mapping):
+        raise CardError(src, "proposals", "expected tables [proposals.<name>]")
+    out = []
+    for pname, table in raw.items():
+        key = f"proposals.{pname}"
+        if pname == "default" or not CARD_ID_PATTERN.fullmatch(pname):
+            raise CardError(src, key, "expected a name of letters, digits, '.', '_' or '-' other "
+                                      "than 'default' (the per-variable proposal tables)")
+        if not isinstance(table, Mapping):
+            raise CardError(src, key, "expected a table of mix, reason and variables")
+        extra = sorted(set(table) - {"mix", "reason", "variables"})
+        if extra:
+            raise CardError(src, f"{key}.{extra[0]}", "unknown key; allowed: mix, reason, variables")
+        reason = table.get("reason", "")
+        if not isinstance(reason, str) or not reason.strip():
+            raise CardError(src, f"{key}.reason", "missing; say why this proposal concentrates where it does")
+        mix = table.get("mix", 1.0)
+        if isinstance(mix, bool) or not isinstance(mix, (int, float)) or not 0.0 < mix <= 1.0:
+            raise CardError(src, f"{key}.mix", f"{mix!r}: allowed (0, 1], the weight of the "
+                                               "concentrated part (the rest is the model)")
+        variables = table.get("variables")
+        if not isinstance(variables, Mapping) or not variables:
+            raise CardError(src, f"{key}.variables", "expected one table per concentrated variable")
+        parts = []
+        for vname, prop in variables.items():
+            if vname not in seen:
+                raise CardError(src, f"{key}.variables.{vname}", "not a variable of this model; "
+                                                                 "allowed: " + ", ".join(seen))
+            v = seen[vname]
+            q, vmix = _proposal(src, f"{key}.variables.{vname}", prop, v.marginals, v.given,
+                                v.marginals[0][1].kind)
+            parts.append((vname, q, vmix))
+        out.append((pname, NamedProposal(float(mix), reason, tuple(parts))))
+    return tuple(out)
 
 
 def model_from_mapping(data: Mapping[str, Any], source: str) -> EncounterModel:
@@ -404,9 +501,19 @@ def model_from_mapping(data: Mapping[str, Any], source: str) -> EncounterModel:
     check of the cards draws a few encounters (fixed seed) and loads them with the project's
     card loader.
     """
-    unknown = sorted(set(data) - {"model", "card", "variable"})
+    unknown = sorted(set(data) - {"model", "card", "variable", "proposal", "proposals"})
     if unknown:
-        raise CardError(source, unknown[0], "unknown key; allowed: model, card, variable")
+        raise CardError(source, unknown[0], "unknown key; allowed: model, card, variable, "
+                                            "proposal, proposals")
+    joint = data.get("proposal", {"mix": 1.0})
+    if not isinstance(joint, Mapping) or sorted(joint) != ["mix"]:
+        raise CardError(source, "proposal", "expected a table with only mix (the weight of the "
+                                            "concentrated part of the joint proposal)")
+    joint_mix = joint["mix"]
+    if isinstance(joint_mix, bool) or not isinstance(joint_mix, (int, float)) or \
+            not 0.0 < joint_mix <= 1.0 or ("proposal" in data and joint_mix == 1.0):
+        raise CardError(source, "proposal.mix", f"{joint_mix!r}: allowed (0, 1), the weight of the "
+                                                "concentrated part (the rest is the model)")
     head = data.get("model")
     if not isinstance(head, Mapping):
         raise CardError(source, "model", "missing; a model needs [model] name, description, "
@@ -444,7 +551,8 @@ def model_from_mapping(data: Mapping[str, Any], source: str) -> EncounterModel:
             written[key] = v.name
         seen[v.name] = v
     model = EncounterModel(name, head["description"], tuple(sources), head["nmac"], card,
-                           tuple(seen.values()), source)
+                           tuple(seen.values()), source, proposal_mix=float(joint_mix),
+                           named_proposals=_named_proposals(source, data.get("proposals", {}), seen))
     return model
 
 
@@ -503,6 +611,9 @@ def check_model_cards(model: EncounterModel, draws: int = 16, seed: int = 0) -> 
     A platform the card loader does not know yet is allowed (see :func:`validate_card`); any
     other refusal is the model file's fault and is raised naming it.
     """
+    for name, _ in model.named_proposals:
+        check_model_cards(dataclasses.replace(model.with_proposal(name), named_proposals=()),
+                          draws=8, seed=seed)
     rng = np.random.default_rng(seed)
     for i in range(draws):
         draw = model.draw(rng, proposal=bool(i % 2))

@@ -27,8 +27,9 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--n", type=int, required=True, help="number of encounters to draw")
     p.add_argument("--out", type=Path, required=True, help="output directory")
     p.add_argument("--seed", type=int, default=0, help="seed of the draws (default 0)")
-    p.add_argument("--proposal", action="store_true",
-                   help="draw from the model's proposal and weight by target/proposal")
+    p.add_argument("--proposal", nargs="?", const="default", default=None, metavar="NAME",
+                   help="draw from the model's proposal (or its named proposal NAME, one per "
+                        "event: see the model's [proposals.NAME]) and weight by target/proposal")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="a card value of every draw; on a drawn variable it holds that "
                         "variable fixed (the estimates are then conditional on it)")
@@ -70,19 +71,25 @@ def cmd_sample(args: argparse.Namespace) -> int:
                                         args.overrides)
     else:
         model = load_model(args.model, args.overrides)
+        if args.proposal:
+            model = model.with_proposal(args.proposal)
+    # the default proposal is recorded as before (true), a named one by its name
+    proposal_arg: bool | str = True if args.proposal == "default" else (args.proposal or False)
     meta = {"command": command_line(),
             "args": {"model": str(args.model), "n": args.n, "seed": args.seed,
-                     "proposal": bool(args.proposal), "overrides": list(args.overrides),
+                     "proposal": proposal_arg, "overrides": list(args.overrides),
                      "mitll_pairing": args.mitll_pairing, "mitll_platform": args.mitll_platform},
             "model": {"name": model.name, "source": model.source, "description": model.description,
                       "sources": list(model.sources), "nmac": model.nmac,
                       "fixed": dict(model.fixed)}}
     samples = model.draw_samples(args.n, args.seed) if hasattr(model, "draw_samples") else \
-        imp.draw_samples(model, args.n, args.seed, proposal=args.proposal)
+        imp.draw_samples(model, args.n, args.seed, proposal=bool(args.proposal))
     paths, unvalidated = imp.write_samples(model, samples, args.out, meta)
     w = [s.weight for s in samples]
+    how = "drawn from the model" if not args.proposal else "proposal, weighted" \
+        if proposal_arg is True else f"proposal {args.proposal}, weighted"
     print(f"sample: {len(paths)} cards of model {model.name} in {args.out / imp.CARDS_DIR} "
-          f"({'proposal, weighted' if args.proposal else 'drawn from the model'}); "
+          f"({how}); "
           f"ESS of the weights {imp.ess(np.array(w)):.1f}; "
           f"draws and weights in {args.out / imp.SAMPLES_FILE}")
     tries = [s.tries for s in samples if hasattr(s, "tries")]

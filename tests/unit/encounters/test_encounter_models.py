@@ -115,8 +115,10 @@ def _bad_model(tmp_path: Path, old: str, new: str) -> Path:
 
 @pytest.mark.parametrize(("old", "new", "key"), [
     ('reason = "Symmetric: either side', 'resn = "Symmetric: either side', "variable[7].resn"),
-    ("std = 50.0, low = 0.0, high = 180.0", "std = 50.0, low = 10.0, high = 180.0",
+    ("std = 50.0, low = 0.0, high = 180.0", "std = 50.0, low = -10.0, high = 180.0",
      "variable[4].proposal"),
+    ('[model]\nname = "suas-short"', '[proposal]\nmix = 1.5\n\n[model]\nname = "suas-short"',
+     "proposal.mix"),
     ('kind = "uniform"\nlow = 5.0', 'kind = "beta"\nlow = 5.0', "variable[2].kind"),
     ("low = 60.0\nhigh = 120.0", "low = 1.0\nhigh = 120.0", "ownship.altitude_m"),
     ('[model]\nname = "suas-short"', '[model]\nname = "a/b"', "model.name"),
