@@ -239,6 +239,74 @@ def draw_from(model: EncounterModel, density: SamplingDensity | None,
     return out
 
 
+def sampling_log_density(model: EncounterModel, density: SamplingDensity | None,
+                         draw: Mapping[str, float | str]) -> float:
+    """Log density of ``draw`` under the density :func:`draw_from` drew it from (fixed ones out)."""
+    if density is None:
+        return model.log_density(draw)
+    fixed = dict(model.fixed)
+    total = 0.0
+    for v in model.variables:
+        if v.name in fixed:
+            continue
+        m = v.marginal(draw)
+        if m.kind == "categorical":
+            total += Marginal("categorical", values=m.values,
+                              weights=density.categories[v.name]).log_pdf(draw[v.name])
+        else:
+            mu, sd = density.normals[(v.name, str(draw[v.given]) if v.given else "")]
+            total += Marginal("normal", low=m.low, high=m.high, mean=mu, std=sd).log_pdf(draw[v.name])
+    return total
+
+
+def density_from_dict(data: Mapping[str, Any] | None) -> SamplingDensity | None:
+    """The inverse of :meth:`SamplingDensity.to_dict` (None stays None: the target)."""
+    if data is None:
+        return None
+    normals = {tuple(k.split("|", 1)): (float(v[0]), float(v[1])) for k, v in data["normals"].items()}
+    return SamplingDensity(normals,  # type: ignore[arg-type]
+                           {k: tuple(float(x) for x in v) for k, v in data["categories"].items()})
+
+
+def target_failure_rate(model: EncounterModel, method: str,
+                        densities: Sequence[Mapping[str, Any] | None],
+                        runs: Sequence[tuple[int, Mapping[str, float | str], bool | None, float]]
+                        ) -> tuple[float, float, int]:
+    """The failure probability under the target from a search's own runs: (P, SE, runs judged).
+
+    ``runs``: (generation, draw, failed or None for an error, log target density); ``densities``:
+    per generation, :meth:`SamplingDensity.to_dict` or None (the target). Each failure is
+    weighted by target / the density it was drawn from; every generation's density is fixed
+    before its draws, so each weighted run is unbiased for P (adaptive importance sampling);
+    the standard error treats the runs as independent. For a Monte Carlo search (``method``
+    "mc") every weight is 1 and P is the plain failure fraction.
+    """
+    terms = []
+    for generation, draw, failed, log_target in runs:
+        if failed is None:
+            continue
+        if not failed:
+            terms.append(0.0)
+            continue
+        density = None if method == "mc" else density_from_dict(densities[generation])
+        terms.append(math.exp(log_target - sampling_log_density(model, density, draw)))
+    x = np.array(terms)
+    if x.size < 2:
+        return (float(x.mean()) if x.size else math.nan), math.nan, int(x.size)
+    return float(x.mean()), float(x.std(ddof=1) / math.sqrt(x.size)), int(x.size)
+
+
+def search_runs_from_csv(model: EncounterModel, text: str
+                         ) -> list[tuple[int, dict[str, float | str], bool | None, float]]:
+    """``runs.csv`` of a search as :func:`target_failure_rate`'s ``runs``."""
+    out = []
+    for row in csv.DictReader(io.StringIO(text)):
+        draw = {v.name: row[v.name] if v.categorical else float(row[v.name]) for v in model.variables}
+        failed = None if row["failed"] == "" else row["failed"] == "1"
+        out.append((int(row["generation"]), draw, failed, float(row["log_target"])))
+    return out
+
+
 def refit(model: EncounterModel, old: SamplingDensity, elites: Sequence[Mapping[str, float | str]]
           ) -> SamplingDensity:
     """The smoothed CE update of ``old`` to the elites' values (see the module docstring)."""

@@ -114,3 +114,19 @@ def test_failure_scores():
     assert failure_score(R, "nmac") == (pytest.approx(2 / 3), True)
     assert failure_score(R, "los")[1] and not failure_score(R, "infeasible")[1]
     assert failure_score(R, "infeasible")[0] > 1.0
+
+
+def test_the_search_runs_estimate_the_target_failure_probability(tmp_path):
+    """Weighted by target / the density each run was drawn from, the CE runs estimate the
+    failure probability under the card's box: with the double exactly 30 / 1000."""
+    from encounters.campaign.falsify import search_runs_from_csv, target_failure_rate
+
+    ce = run_search(_spec(budget=400), tmp_path / "ce", workers=0, run_fn=RUN_FUNCTION)
+    summary = json.loads((tmp_path / "ce" / "summary.json").read_text())
+    runs = search_runs_from_csv(ce.model, (tmp_path / "ce" / "runs.csv").read_text())
+    assert [(g, f) for g, _, f, _ in runs] == [(r.generation, r.failed) for r in ce.runs]
+    p, se, n = target_failure_rate(ce.model, "ce", summary["densities"], runs)
+    assert n == 400 and abs(p - 0.03) < 3.0 * se
+    assert ce.failures_per_1000 > 3 * 30.0  # the raw fraction is not the target's
+    # a Monte Carlo search's estimate is its plain failure fraction
+    assert target_failure_rate(ce.model, "mc", summary["densities"], runs)[0] == len(ce.failures) / 400
