@@ -108,6 +108,21 @@ def samples_csv(samples: Sequence[Sample], names: Sequence[str]) -> str:
     return buf.getvalue()
 
 
+def read_samples(out_dir: Path) -> list[Sample]:
+    """The samples of ``out_dir/samples.csv`` (values that read as numbers become floats)."""
+    def value(text: str) -> float | str:
+        try:
+            return float(text)
+        except ValueError:
+            return text
+
+    with (out_dir / SAMPLES_FILE).open(encoding="utf-8", newline="") as f:
+        rows = list(csv.DictReader(f))
+    fixed = {"index", "card_id", "seed", "log_target", "log_proposal", "weight"}
+    return [Sample(int(r["index"]), r["card_id"], {k: value(v) for k, v in r.items() if k not in fixed},
+                   float(r["log_target"]), float(r["log_proposal"]), int(r["seed"])) for r in rows]
+
+
 def write_samples(model: EncounterModel, samples: Sequence[Sample], out_dir: Path,
                   meta: Mapping[str, Any]) -> tuple[list[Path], int]:
     """Write the cards, ``samples.csv`` and ``sample.json`` into ``out_dir``.

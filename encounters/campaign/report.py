@@ -288,8 +288,12 @@ def _csv_link(name: str, text: str) -> str:
 
 def build_html(out_dir: Path, records: Sequence[RunRecord], errors: Sequence[RunRecord],
                tables: Tables, manifest: dict[str, Any] | None, title: str,
-               preamble: Sequence[tuple[str, str]] = ()) -> str:
-    """Build the whole report as one HTML string."""
+               preamble: Sequence[tuple[str, str]] = (), sections: Sequence[str] = ()) -> str:
+    """Build the whole report as one HTML string.
+
+    ``sections``: HTML fragments placed after the batch summary, before Table II (the weighted
+    estimates of a sample set, the results of a falsification search).
+    """
     summary_csv, scen_csv = to_csv(tables.summary), to_csv(tables.scenarios)
     body = [f"<h1>{html.escape(title)}</h1>"]
     for heading, text in preamble:
@@ -301,6 +305,7 @@ def build_html(out_dir: Path, records: Sequence[RunRecord], errors: Sequence[Run
         f"finished    {len(records)} runs ({', '.join(f'{k} {v}' for k, v in n_pol.items())})"
         f", {len(errors)} failed\n"
         f"spec        {json.dumps(spec, sort_keys=True)}") + "</pre>"]
+    body += list(sections)
     body += ["<h2>Table II: ours beside the paper's</h2>",
              "<p>Separation minimum is horizontal; P(NMAC) with exact Clopper-Pearson 95 % "
              "intervals; the risk ratio is P(NMAC | ViSafe) / P(NMAC | nominal) on paired runs "

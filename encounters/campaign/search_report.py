@@ -1,16 +1,20 @@
 """HTML reports of importance-sampled estimates and falsification searches.
 
-One self-contained HTML file each (images embedded as PNG, the same style as the batch report
-of :mod:`encounters.campaign.report`):
+Each is the batch report of :mod:`encounters.campaign.report` over the runs flown (Table II,
+the standards table, separation and HROC figures, every scenario), one self-contained HTML
+file, with its own sections first:
 
-- :func:`write_sample_report` (``visafe-sim sample --run``): the weighted table (P(NMAC),
-  P(loss of separation) with intervals, effective sample size, paired risk ratio) and the
-  distribution of the importance weights;
+- :func:`write_sample_report` (``visafe-sim sample --run``, ``visafe-sim report SAMPLE_DIR``):
+  the weighted table under the target model (P(NMAC), P(loss of separation) with intervals,
+  effective sample size, paired risk ratio) and the distribution of the importance weights;
+  the batch tables below it count the drawn runs unweighted (for a proposal's draws they are
+  not the target's rates, and the page says so);
 - :func:`write_falsify_report` (``visafe-sim falsify``): the search's counts (runs to the first
-  failure, failures per 1,000 runs), which parameters matter, scatter plots of failures
-  against non-failures over the two parameters that matter most and over each parameter
-  against the failure score, the failure count per generation, and the most likely
-  failure's trajectory (flown again from its card: the same card and seed give the same run).
+  failure, failures per 1,000 runs, the target's failure probability from the search's runs),
+  which parameters matter, scatter plots of failures against non-failures over the two
+  parameters that matter most and over each parameter against the failure score, the failure
+  count per generation, and the most likely failure's trajectory (flown again from its card:
+  the same card and seed give the same run); the batch tables are over every generation's runs.
 """
 
 from __future__ import annotations
@@ -24,18 +28,12 @@ from typing import Any
 
 import numpy as np
 
-from encounters.campaign.report import CSS, _img, _plt, fig_example
+from encounters.campaign.report import _img, _plt, fig_example
 from encounters.core.errors import VisafeSimError
 
 SAMPLE_REPORT = "report.html"
 FALSIFY_REPORT = "report.html"
 MOST_LIKELY_LOG = "most_likely_failure.parquet"
-
-
-def _page(title: str, body: Sequence[str]) -> str:
-    return (f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{html.escape(title)}"
-            f"</title><style>{CSS}</style></head><body>\n<h1>{html.escape(title)}</h1>\n"
-            + "\n".join(body) + "\n</body></html>\n")
 
 
 def _write(path: Path, text: str) -> Path:
@@ -74,8 +72,28 @@ def estimates_table_html(est: Any) -> str:
     return "\n".join(rows)
 
 
+def _batch_page(stores: Sequence[Path], title: str, sections: Sequence[str]) -> str:
+    """The batch report over the runs of ``stores`` (batch directories) with ``sections`` first."""
+    from encounters.campaign.report import build_html
+    from encounters.campaign.store import ResultStore
+    from encounters.campaign.tables import compute_tables
+
+    records: list[Any] = []
+    errors: list[Any] = []
+    manifest = None
+    for d in stores:
+        if not ResultStore.exists_in(d):
+            continue
+        with ResultStore.in_dir_read_only(d) as store:
+            records += store.ok_records()
+            errors += list(store.records("error"))
+            manifest = manifest or store.manifest()
+    return build_html(stores[0], records, errors, compute_tables(records), manifest, title,
+                      sections=sections)
+
+
 def write_sample_report(out_dir: Path, samples: Sequence[Any], est: Any, meta: dict[str, Any]) -> Path:
-    """Write ``out_dir/report.html`` for a flown sample set; returns its path."""
+    """Write ``out_dir/report.html`` for a flown sample set (runs in ``out_dir/runs``); its path."""
     plt = _plt()
     w = np.array([s.weight for s in samples])
     fig, ax = plt.subplots(figsize=(6, 3))
@@ -84,13 +102,21 @@ def write_sample_report(out_dir: Path, samples: Sequence[Any], est: Any, meta: d
     ax.set_ylabel("draws")
     ax.set_title(f"weights of {len(w)} draws (ESS {est.ess:.1f})")
     fig.tight_layout()
+    weighted = not np.allclose(w, 1.0)
     body = ["<h2>Model and draws</h2>", "<pre>" + html.escape(json.dumps(meta, indent=2)) + "</pre>",
             "<h2>Weighted estimates under the target model</h2>",
             "<p>P = mean of w I over the runs; 95 % intervals: Clopper-Pearson with unit weights "
             "(plain Monte Carlo), else the normal approximation of the weighted mean; ESS = "
             "(sum w)^2 / sum w^2.</p>", estimates_table_html(est),
             "<h2>Importance weights</h2>", _img(fig, "weights")]
-    return _write(out_dir / SAMPLE_REPORT, _page(f"Importance-sampled risk: {out_dir.name}", body))
+    if weighted:
+        body.append("<p class='fail'>The batch tables below count the proposal's draws "
+                    "unweighted: they describe the runs flown, not the target model; its rates "
+                    "are the weighted estimates above.</p>")
+    from encounters.campaign.importance import RUNS_DIR
+
+    return _write(out_dir / SAMPLE_REPORT, _batch_page(
+        [out_dir / RUNS_DIR], f"Importance-sampled risk: {out_dir.name}", body))
 
 
 def _influence_html(influence: Sequence[dict[str, Any]]) -> str:
@@ -183,10 +209,13 @@ def _trajectory(result: Any, out_dir: Path, run_fn: str | Callable[..., Any] | N
 def write_falsify_report(result: Any, out_dir: Path,
                          run_fn: str | Callable[..., Any] | None = None) -> Path:
     """Write ``out_dir/report.html`` for a search (:class:`encounters.campaign.falsify.SearchResult`)."""
-    from encounters.campaign.falsify import parameter_influence, summary_of
+    from encounters.campaign.falsify import parameter_influence, summary_of, target_failure_rate
 
     s = summary_of(result)
     influence = parameter_influence(result)
+    p_target, se_target, _ = target_failure_rate(
+        result.model, result.spec.method, result.densities,
+        [(r.generation, r.draw, r.failed, r.log_target) for r in result.runs])
     body = ["<h2>Search</h2>", "<pre>" + html.escape(
         f"target      {result.spec.target} ({result.model.source})\n"
         f"policy      {result.spec.policy}; failure {result.spec.failure}; method "
@@ -195,7 +224,9 @@ def write_falsify_report(result: Any, out_dir: Path,
         f"{result.spec.population}; seed {result.spec.seed}\n"
         f"failures    {s['failures']}; runs to the first failure "
         f"{s['runs_to_first_failure'] or 'none found'}; per 1,000 runs "
-        f"{s['failures_per_1000']:.1f}") + "</pre>",
+        f"{s['failures_per_1000']:.1f}\n"
+        f"target P    {p_target:.4g} (standard error {se_target:.2g}): the failure probability "
+        f"under the target, from these runs weighted by target / sampling density") + "</pre>",
             "<h2>Most likely failure</h2>",
             "<pre>" + html.escape(json.dumps(s["most_likely_failure"], indent=2)) + "</pre>"]
     body += _trajectory(result, out_dir, run_fn)
@@ -212,5 +243,10 @@ def write_falsify_report(result: Any, out_dir: Path,
     if cont:
         body += ["<h2>Failure score against each parameter</h2>",
                  _img(_fig_scores(result, cont[:6]), "scores")]
-    body += ["<h2>Failures per generation</h2>", _img(_fig_generations(result), "generations")]
-    return _write(out_dir / FALSIFY_REPORT, _page(f"Falsification: {out_dir.name}", body))
+    body += ["<h2>Failures per generation</h2>", _img(_fig_generations(result), "generations"),
+             "<p>The batch tables below are over every run of the search, unweighted (the "
+             "search draws where failures are, not from the target).</p>"]
+    gens = sorted({r.generation for r in result.runs})
+    return _write(out_dir / FALSIFY_REPORT, _batch_page(
+        [out_dir / f"gen-{g:03d}" / "runs" for g in gens] or [out_dir],
+        f"Falsification: {out_dir.name}", body))

@@ -103,6 +103,12 @@ def test_cli_writes_summary_report_and_replayable_failures(tmp_path, capsys, mon
     assert "runs to the first failure" in text and "most likely failure" in text
     assert (out / "report.html").stat().st_size > 10_000
     assert (out / "runs.csv").read_text().count("\n") == 81
+    # the batch report over every generation's runs, with the search's sections first
+    page = (out / "report.html").read_text()
+    assert page.index("Most likely failure") < page.index("Which parameters matter") < \
+        page.index("Table II") < page.index("Every scenario")
+    assert "target P" in page and "runs        80 " in page
+    assert "finished    80 runs (nominal 80, visafe 0)" in page
 
 
 def test_failure_scores():

@@ -106,3 +106,12 @@ def test_sample_run_with_the_double_writes_estimates(tmp_path, monkeypatch, caps
     assert main(args) == 0
     assert "0 flown" in capsys.readouterr().out
     assert (out / imp.ESTIMATES_FILE).read_text() == before
+    # the report is the batch report of the runs with the weighted estimates first
+    page = (out / "report.html").read_text()
+    assert page.index("Weighted estimates under the target model") < page.index("Table II")
+    assert "count the proposal's draws unweighted" in page and "ESS" in page
+    # visafe-sim report on the sample directory writes the same page from the store
+    (out / "report.html").unlink()
+    assert main(["report", str(out)]) == 0
+    assert "P(NMAC)" in capsys.readouterr().out
+    assert (out / "report.html").read_text() == page
