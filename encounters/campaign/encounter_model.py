@@ -76,6 +76,8 @@ OVERTAKE_BELOW_DEG = 10.0
 HEAD_ON_ABOVE_DEG = 170.0
 """Approach angles above this are head-on encounters (the card's crossing range ends here), deg."""
 MODEL_FILE_MAX_BYTES = 1 << 20
+DRAW_DECIMALS = 3
+"""Decimals of a drawn continuous value in the cards of ``visafe-sim sample`` (mm, mm/s, 0.001 deg)."""
 
 
 @dataclass(frozen=True)
@@ -249,6 +251,19 @@ class EncounterModel:
         out: dict[str, float | str] = {}
         for v in self.variables:
             out[v.name] = fixed[v.name] if v.name in fixed else v.draw_value(out, rng, proposal)
+        return out
+
+    def rounded(self, draw: Mapping[str, float | str]) -> dict[str, float | str]:
+        """The draw with every continuous value rounded to :data:`DRAW_DECIMALS` decimals.
+
+        Kept inside its support; as cards carry it: 49.495 m/s, not 49.49453701229383.
+        """
+        out = dict(draw)
+        for v in self.variables:
+            if v.categorical or v.name in dict(self.fixed):
+                continue
+            m = v.marginal(out)
+            out[v.name] = min(max(round(float(out[v.name]), DRAW_DECIMALS), m.low), m.high)
         return out
 
     def log_density(self, draw: Mapping[str, float | str], proposal: bool = False) -> float:

@@ -79,11 +79,13 @@ def draw_samples(model: EncounterModel, n: int, seed: int, proposal: bool = Fals
     """Draws ``start .. start + n - 1``; draw i uses ``SeedSequence(seed, spawn_key=(i,))``.
 
     So a draw does not depend on how many are drawn, and a card's seed is drawn with it.
+    Continuous values are rounded (:meth:`EncounterModel.rounded`) before their densities are
+    taken, so that the card, ``samples.csv`` and the weight describe the same encounter.
     """
     out = []
     for i in range(start, start + n):
         rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed, spawn_key=(i,))))
-        draw = model.draw(rng, proposal=proposal)
+        draw = model.rounded(model.draw(rng, proposal=proposal))
         card_seed = int(rng.integers(0, SEED_MAX))
         lp = model.log_density(draw)
         lq = model.log_density(draw, proposal=True) if proposal else lp

@@ -115,3 +115,20 @@ def test_a_narrower_concentrated_support_keeps_the_weights_bounded():
     p = np.exp([v.log_pdf({v.name: t}) for t in x])
     assert np.trapezoid(q, x) == pytest.approx(1.0, abs=1e-3)
     assert np.max(p / q) == pytest.approx(1.0 / (1.0 - v.mix))  # outside [-30, 30]
+
+
+def test_drawn_values_carry_three_decimals_and_the_card_is_the_draw(tmp_path, capsys):
+    import tomllib
+
+    out = tmp_path / "r"
+    assert main(["sample", "suas", "--n", "5", "--proposal", "nmac", "--out", str(out)]) == 0
+    samples = imp.read_samples(out)
+    model = load_model("suas").with_proposal("nmac")
+    for s in samples:
+        card = tomllib.loads((out / "cards" / f"{s.card_id}.toml").read_text())
+        assert card["intruder"]["speed_mps"] == s.draw["intruder.speed_mps"]
+        for v in model.continuous:
+            assert float(s.draw[v.name]) == round(float(s.draw[v.name]), 3)
+        typed = {v.name: s.draw[v.name] if v.categorical else float(s.draw[v.name]) for v in model.variables}
+        assert model.log_density(typed) == s.log_target
+        assert model.log_density(typed, proposal=True) == s.log_proposal
