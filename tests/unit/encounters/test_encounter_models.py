@@ -182,3 +182,18 @@ def test_crewed_model_cards_are_written_and_fly_once_c172_exists(tmp_path, capsy
     assert result.outcome.value != "ERROR"
     miss = data["intruder"]["miss_distance_m"]
     assert result.separation_min_m == pytest.approx(miss, abs=30.0 + 0.1 * miss)
+
+
+def test_crewed_model_cards_are_judged_by_the_crewed_traffic_standards():
+    from encounters.core.cards import card_from_mapping
+
+    m = load_model("crewed_fixed_wing")
+    s = imp.draw_samples(m, 3, seed=2)
+    for x in s:
+        card = card_from_mapping(m.card_mapping(x.draw, x.card_id, x.seed), m.source)
+        assert (card.standards.well_clear, card.standards.nmac) == ("astm-f3442", "astm-f3442")
+    # the small-drone model keeps the UA-vs-UA volumes
+    small = load_model("suas")
+    card = card_from_mapping(small.card_mapping(imp.draw_samples(small, 1, seed=2)[0].draw, "a", 1),
+                             small.source)
+    assert (card.standards.well_clear, card.standards.nmac) == ("ua-ua", "ua-ua")
