@@ -10,11 +10,14 @@ intruder once and replay it to the others, and skip perception on nominal flight
 is not kept.
 
 The slice: one card per geometry (E1-above head-on, E2-below overtake, E3-above crossing), all
-ten weathers, runs 0..N-1, both policies, surrogate perception, no logs kept: N groups of 11
-flights per card, the campaign's own make-up. Each variant flies the whole slice serially
-(``run_batch(..., workers=0)``) in a fresh Python process; its CPU time (``time.process_time``
-of that process around ``run_batch``) is the figure least disturbed by other jobs. Variants,
-alternated, medians of the repeats:
+ten weathers, runs 1..N, both policies, surrogate perception, no logs kept: N groups of 11
+flights per card (a nominal flight shared by the ten weathers, ten ViSafe ones), the make-up of
+1,194 of the campaign's 1,200 groups. Each variant flies the slice's tasks
+(``build_tasks``) serially through the batch engine's own worker functions
+(``execute_group`` over ``group_flights``, or ``execute_task`` per flight) in a fresh Python
+process; its CPU time (``time.process_time`` of that process) is the figure least disturbed
+by other jobs (the driver's store writes, about a millisecond per row, are not in it).
+Variants, alternated, medians of the repeats:
 
 - ``grouped``: this tree, flight groups on (the default);
 - ``per flight``: this tree, ``group=False`` (every flight its own task, as before groups);
@@ -24,10 +27,12 @@ alternated, medians of the repeats:
 
 Every variant's stored results (each row's ``to_json``) are hashed: the row "results identical"
 says whether all variants gave the same rows. The campaign projection on 2 idle cores is the
-slice's CPU per group x 1,200 groups / 2 (the nine extra nominal flights of the six run-0
-groups, under 0.5 % of the flights, are left out). Then one wall-clock batch of the slice with
-2 local workers, grouped (workers' start-up included), and its projection. The goal: under 30
-minutes for the 24,000 runs on the 2-core CI machine.
+slice's CPU per group x 1,200 groups / 2 (run 0's groups, which fly their nominal run in every
+weather to keep its logs, 54 flights more, under 0.5 % of the flights, are counted as the
+others). Then the wall time of one ``run_batch`` of runs 0..N with 2 local workers, grouped
+(start-up included), beside the machine's own 2-process ceiling measured in the same run: on a
+shared machine these say more about the load than about the engine. The goal: under 30 minutes
+for the 24,000 runs on the 2-core CI machine.
 """
 
 from __future__ import annotations
@@ -47,33 +52,48 @@ CAMPAIGN_GROUPS = 1200
 ROOT = Path(__file__).resolve().parents[1]
 
 CHILD = """
-import hashlib, json, sys, tempfile, time
+import hashlib, json, sys, time
+from encounters.campaign import batch
+from encounters.campaign.batch import DEFAULT_RUN_FUNCTION, BatchSpec, build_tasks
+from encounters.core.cards import WEATHERS
+runs, grouped = int(sys.argv[1]), sys.argv[2] == "grouped"
+spec = BatchSpec(cards=tuple(sys.argv[3:]), runs=runs + 1, weathers=WEATHERS,
+                 perception="surrogate", keep_logs=0)
+tasks = [t for t in build_tasks(spec) if t.key.run_index >= 1]
+c0 = time.process_time()
+if grouped:
+    outcomes = [o for g in batch.group_flights(tasks)
+                for o in batch.execute_group(g, DEFAULT_RUN_FUNCTION)]
+else:
+    outcomes = [batch.execute_task(t, DEFAULT_RUN_FUNCTION) for t in tasks]
+cpu = time.process_time() - c0
+ok = [o for o in outcomes if o.result is not None]
+rows = sum(len(t.keys) for t in tasks)
+digest = hashlib.sha256("".join(o.result.to_json() for o in ok).encode()).hexdigest()
+print(json.dumps({"cpu_s": cpu, "rows": rows, "flights": len(outcomes),
+                  "errors": len(outcomes) - len(ok), "digest": digest}))
+"""
+
+WALL_CHILD = """
+import json, sys, tempfile, time
 from pathlib import Path
 from encounters.campaign.batch import BatchSpec, run_batch
-from encounters.campaign.store import ResultStore
 from encounters.core.cards import WEATHERS
-runs, workers, kwargs = int(sys.argv[1]), int(sys.argv[2]), json.loads(sys.argv[3])
-spec = BatchSpec(cards=tuple(sys.argv[4:]), runs=runs, weathers=WEATHERS,
+spec = BatchSpec(cards=tuple(sys.argv[2:]), runs=int(sys.argv[1]) + 1, weathers=WEATHERS,
                  perception="surrogate", keep_logs=0)
 with tempfile.TemporaryDirectory(prefix="bench-campaign-") as tmp:
-    c0, w0 = time.process_time(), time.perf_counter()
-    s = run_batch(spec, Path(tmp) / "b", workers=workers, progress=False,
-                  echo=lambda _text: None, **kwargs)
-    cpu, wall = time.process_time() - c0, time.perf_counter() - w0
-    with ResultStore.in_dir(Path(tmp) / "b") as store:
-        digest = hashlib.sha256("".join(r.result.to_json()
-                                        for r in store.ok_records()).encode()).hexdigest()
-print(json.dumps({"cpu_s": cpu, "wall_s": wall, "rows": s.ok, "errors": s.errors,
-                  "flights": s.flights, "digest": digest}))
+    w0 = time.perf_counter()
+    s = run_batch(spec, Path(tmp) / "b", workers=2, progress=False, echo=lambda _text: None)
+print(json.dumps({"wall_s": time.perf_counter() - w0, "flights": s.flights,
+                  "errors": s.errors}))
 """
 
 
-def _fly(tree: Path, runs: int, workers: int, kwargs: dict) -> dict:
-    """Fly the slice in a fresh process importing ``tree``; its figures (see CHILD)."""
+def _child(tree: Path, code: str, *args: str) -> dict:
+    """Run ``code`` in a fresh process importing ``tree``; its last line as JSON."""
     env = {**os.environ, "PYTHONPATH": str(tree), "OMP_NUM_THREADS": "1"}
-    out = subprocess.run([sys.executable, "-c", CHILD, str(runs), str(workers),
-                          json.dumps(kwargs), *CARDS], cwd=tree, env=env, capture_output=True,
-                         text=True, check=True)
+    out = subprocess.run([sys.executable, "-c", code, *args, *CARDS], cwd=tree, env=env,
+                         capture_output=True, text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -104,19 +124,19 @@ def run(quick: bool) -> list[dict]:
     repeats = 1 if quick else 2
     groups = runs * len(CARDS)
     load = os.getloadavg()[0]
-    variants: dict[str, tuple[Path, dict]] = {"grouped": (ROOT, {}),
-                                               "per flight": (ROOT, {"group": False})}
+    variants: dict[str, tuple[Path, str]] = {"grouped": (ROOT, "grouped"),
+                                              "per flight": (ROOT, "per-flight")}
     base = os.environ.get("BENCH_BASELINE_TREE")
     if base:
-        variants["baseline"] = (Path(base).resolve(), {})
+        variants["baseline"] = (Path(base).resolve(), "per-flight")
     figures: dict[str, list[dict]] = {name: [] for name in variants}
     for _ in range(repeats):
-        for name, (tree, kwargs) in variants.items():
-            figures[name].append(_fly(tree, runs, 0, kwargs))
+        for name, (tree, how) in variants.items():
+            figures[name].append(_child(tree, CHILD, str(runs), how))
     rows: list[dict] = []
     cpu = {name: statistics.median(f["cpu_s"] for f in figs) for name, figs in figures.items()}
     first = {name: figs[0] for name, figs in figures.items()}
-    slice_note = (f"{', '.join(CARDS)} x 10 weathers x runs 0..{runs - 1}, surrogate: "
+    slice_note = (f"{', '.join(CARDS)} x 10 weathers x runs 1..{runs}, surrogate: "
                   f"{first['grouped']['rows']} rows, {first['grouped']['flights']} flights in "
                   f"{groups} groups; serial, median of {repeats}; load avg {load:.1f}")
     for name in variants:
@@ -144,15 +164,10 @@ def run(quick: bool) -> list[dict]:
     rows.append({"benchmark": "machine: 2 independent CPU-bound processes vs 1", "value": ceiling,
                  "unit": "x", "note": "pure-Python loop; the ceiling of any 2-worker speed-up "
                                       "on this machine"})
-    two = _fly(ROOT, runs, 2, {})
-    minutes = two["wall_s"] / groups * CAMPAIGN_GROUPS / 60.0
-    rows.append({"benchmark": "campaign slice wall, 2 local workers, grouped",
+    two = _child(ROOT, WALL_CHILD, str(runs))
+    errors = f", {two['errors']} errors" if two["errors"] else ""
+    rows.append({"benchmark": "campaign batch wall, 2 local workers, grouped (runs 0..N)",
                  "value": two["wall_s"], "unit": "s",
-                 "note": f"{two['flights']} flights incl. the workers' start-up; load avg "
-                         f"{os.getloadavg()[0]:.1f}"})
-    rows.append({"benchmark": "24,000-run campaign at that rate, 2 local workers",
-                 "value": minutes, "unit": "min",
-                 "note": f"slice wall / {groups} groups x {CAMPAIGN_GROUPS} (start-up counted "
-                         f"in every slice: pessimistic); goal < {GOAL_MIN:g} min: "
-                         f"{'met' if minutes < GOAL_MIN else 'NOT met'}"})
+                 "note": f"{two['flights']} flights incl. the workers' start-up{errors}; load "
+                         f"avg {os.getloadavg()[0]:.1f} (machine ceiling above)"})
     return rows
