@@ -43,6 +43,7 @@ candidates and the arc samples are one numpy evaluation.
 from __future__ import annotations
 
 import math
+import operator
 
 import numpy as np
 
@@ -56,15 +57,12 @@ ARC_SAMPLES = 12
 _OFFSETS = ESCAPE_OFFSETS_RAD.tolist()
 _N_ESC = len(_OFFSETS)
 _UNITS = [complex(math.cos(o), math.sin(o)) for o in _OFFSETS]  # e^{i offset}
-_COS_OFFSETS = [math.cos(o) for o in _OFFSETS]
+_ESCAPES = tuple(zip(range(_N_ESC), _OFFSETS, _UNITS, strict=True))
+_FIRST = operator.itemgetter(0)
 _ARC_STEP = complex(math.cos(math.pi / ARC_SAMPLES), math.sin(math.pi / ARC_SAMPLES))
 _N_OVER_PI = ARC_SAMPLES / math.pi
-_NEWTON_STEPS = 4
+_NEWTON_STEPS = 6  # at most; it stops once converged
 _TWO_PI = 2.0 * math.pi
-
-
-def _first(item: tuple) -> float:
-    return item[0]
 
 
 def wrap_turn(angle_rad: float) -> float:
@@ -156,28 +154,42 @@ def closest_backup(
     e_rel = e_int * complex(c0, -s0)  # e^{i (chi_int - chi)}; e^{i delta_c} = e_rel w_c
     ke = (v_mps * inv_om) * (1j * complex(c0, s0))
     ve = v_mps * e_int
-    vv = vin * vin + vie * vie + v_mps * v_mps
-    vx = 2.0 * v_mps * math.hypot(vin, vie)
     finite = horizon_s < math.inf
+    # delta_c = wrap(offset_c + chi_int - chi) = offset_c + y, less 2 pi where that is >= pi
+    y = (chi_int + base) % _TWO_PI - math.pi
+    pi = math.pi
+    kn = -ke
+    a_l, a_r = r0 - ke, r0 + ke  # z1 = r0 - k + v_int T1 + k e^{i delta}
+    ke_rel = ke * e_rel
     bounds = []
-    for c in range(_N_ESC):
-        delta = (_OFFSETS[c] + chi_int + base) % _TWO_PI - math.pi  # as wrap_turn
-        t1 = abs(delta) * inv_om
-        k = ke if delta >= 0.0 else -ke
-        z1 = r0 + v_int * t1 + k * (e_rel * _UNITS[c] - 1.0)
-        w = v_int - ve * _UNITS[c]
-        ww = vv - vx * _COS_OFFSETS[c]  # |w|^2
-        tcc = (z1.real * w.real + z1.imag * w.imag) / (ww if ww > 1e-300 else 1e-300)
-        if tcc > 0.0:
+    for c, off, unit in _ESCAPES:
+        delta = off + y
+        if delta >= pi:
+            delta -= _TWO_PI
+        if delta >= 0.0:
+            t1 = delta * inv_om
+            z1 = a_l + v_int * t1 + ke_rel * unit
+            k = ke
+        else:
+            t1 = -delta * inv_om
+            z1 = a_r + v_int * t1 - ke_rel * unit
+            k = kn
+        w = v_int - ve * unit
+        wr, wi = w.real, w.imag
+        dot = z1.real * wr + z1.imag * wi
+        if dot < 0.0:  # closing at the arc's end: the straight part's closest approach
+            tcc = dot / (wr * wr + wi * wi)
+            if finite:
+                lo_tc = t1 - horizon_s if t1 < horizon_s else 0.0
+                if tcc < lo_tc:
+                    tcc = lo_tc
+            d_str = abs(z1 - w * tcc)
+        else:
             tcc = 0.0
-        if finite:
-            lo_tc = t1 - horizon_s if t1 < horizon_s else 0.0
-            if tcc < lo_tc:
-                tcc = lo_tc
-        d_str = abs(z1 - w * tcc)
+            d_str = abs(z1)
         bounds.append((d_str if d_str < d_m else d_m, c, delta, t1, k, z1, d_str, tcc))
     cands = bounds
-    cands.sort(key=_first, reverse=True)
+    cands.sort(key=_FIRST, reverse=True)
     # the arcs: every left turn follows one circle and every right turn the other, each up to
     # its own T1, so each circle is sampled once at tau_j = j dt (dt = pi / (Omega N), N =
     # ARC_SAMPLES: 180 / N deg of turn apart), lazily, with running minima; a backup's arc
@@ -203,10 +215,12 @@ def closest_backup(
         j = len(pmin)
         if j <= m:  # extend this circle's samples to m
             a0, q, step = circle[2], circle[3], circle[4]  # q = k e^{i omega tau_(j-1)}
+            a0 += v_dt * (j - 1)  # a0 + v_int tau_(j-1)
             dmin, jmin = pmin[-1], parg[-1]
             while j <= m:
                 q *= step
-                dj = abs(a0 + v_dt * j + q)
+                a0 += v_dt
+                dj = abs(a0 + q)
                 if dj < dmin:
                     dmin, jmin = dj, j
                 pmin.append(dmin)
@@ -250,7 +264,11 @@ def closest_backup(
             dg = qn * qn + qe * qe + v_mps * om_c * (pn * sa - pe * ca)  # p_dot^2 + p . p_ddot
             if dg <= 0.0:
                 break
-            tau_s = min(max(tau_s - g / dg, lo), hi)
+            nxt = min(max(tau_s - g / dg, lo), hi)
+            if abs(nxt - tau_s) <= 1e-12 * (1.0 + tau_s):  # converged (or held at a bound)
+                tau_s = nxt
+                break
+            tau_s = nxt
         a_ = chi_rad + om_c * tau_s
         pn = r0n + vin * tau_s - kc * (math.sin(a_) - s0)
         pe = r0e + vie * tau_s - kc * (c0 - math.cos(a_))
@@ -326,21 +344,47 @@ def backup_row_scalars(
         d_m, theta_rad, v_own_mps, chi_own_rad, v_int_n_mps, v_int_e_mps, omega, horizon_s
     )
     h = d_thr_m - d_min
+    # the chosen backup's displacement P(tau*) and its derivatives dP/dv, dP/dchi at fixed
+    # tau* in one pass (as own_displacement and displacement_gradient, sharing their terms)
+    c0, s0 = math.cos(chi_own_rad), math.sin(chi_own_rad)
+    v = v_own_mps
+    if chi_esc is None:
+        pn, pe = v * tau_s * c0, v * tau_s * s0
+        pv_n, pv_e, pc_n, pc_e = tau_s * c0, tau_s * s0, -v * tau_s * s0, v * tau_s * c0
+    else:
+        delta = wrap_turn(chi_esc - chi_own_rad)
+        t1 = abs(delta) / omega
+        ce, se = math.cos(chi_esc), math.sin(chi_esc)
+        if t1 == 0.0:
+            pn, pe = v * tau_s * ce, v * tau_s * se
+            pv_n, pv_e, pc_n, pc_e = tau_s * ce, tau_s * se, 0.0, 0.0
+        else:
+            om = math.copysign(omega, delta)
+            ta = tau_s if tau_s < t1 else t1
+            ang = chi_own_rad + om * ta
+            ca, sa = math.cos(ang), math.sin(ang)
+            rest = tau_s - t1 if tau_s > t1 else 0.0
+            k3 = v / om
+            pn = k3 * (sa - s0) + v * rest * ce
+            pe = k3 * (c0 - ca) + v * rest * se
+            d_om = 0.0
+            vs = v if v > 1e-6 else 1e-6
+            if limits.a_lat_max_mps2 / vs < limits.chi_dot_max_rad_s:
+                d_om = -math.copysign(limits.a_lat_max_mps2 / (vs * vs), delta)
+            k1 = 1.0 / om - v * d_om / (om * om)
+            k2 = v * ta * d_om / om
+            pv_n = k1 * (sa - s0) + k2 * ca + rest * ce
+            pv_e = k1 * (c0 - ca) + k2 * sa + rest * se
+            pc_n, pc_e = k3 * (ca - c0), k3 * (sa - s0)
     r0n, r0e = d_m * math.cos(theta_rad), d_m * math.sin(theta_rad)
-    pn, pe = own_displacement(tau_s, v_own_mps, chi_own_rad, chi_esc, omega)
     rn, re = r0n + v_int_n_mps * tau_s - pn, r0e + v_int_e_mps * tau_s - pe
     dist = math.hypot(rn, re)
     if dist > 0.0:
         en, ee = rn / dist, re / dist
     else:  # the backup passes through the intruder: any unit vector; the row is weak anyway
         en, ee = math.cos(theta_rad), math.sin(theta_rad)
-    l_f = en * (v_int_n_mps - v_own_mps * math.cos(chi_own_rad)) + ee * (
-        v_int_e_mps - v_own_mps * math.sin(chi_own_rad)
-    )
+    l_f = en * (v_int_n_mps - v * c0) + ee * (v_int_e_mps - v * s0)
     # d d / d v and d d / d chi at fixed tau*: d = |r0 + v_int tau - P|, so -e* . dP
-    (pv_n, pv_e), (pc_n, pc_e) = displacement_gradient(
-        tau_s, v_own_mps, chi_own_rad, chi_esc, limits
-    )
     row0 = -(en * pv_n + ee * pv_e)
     row1 = -(en * pc_n + ee * pc_e)
     bound = lam * h - l_f
