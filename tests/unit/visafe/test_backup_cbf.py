@@ -243,3 +243,144 @@ def test_backup_filter_keeps_separation_and_stays_feasible(case):
 def test_paper_filter_goes_infeasible_where_the_backup_filter_does_not():
     _, _, n_ok, n, _ = fly(*HARD["head-on 30 m/s from 525 m (E4)"], variant="paper")
     assert n_ok < n  # the paper's barrier starts on its slack here
+
+
+# ------------------------------------------------------------------ margin and horizon
+
+
+@settings(max_examples=50, deadline=None)
+@given(states, st.floats(0.5, 20.0))
+def test_margin_raises_h_by_itself_and_keeps_the_row(s, margin):
+    d, th, v, chi = s[:4]
+    vin, vie = _v_int(s)
+    a = backup_row_scalars(d, th, v, chi, vin, vie, LAM, D_THR, LIMITS)
+    b = backup_row_scalars(d, th, v, chi, vin, vie, LAM, D_THR + margin, LIMITS)
+    assert b[0] == pytest.approx(a[0] + margin, abs=1e-9)
+    assert b[1:3] == a[1:3] and b[4:] == a[4:]
+    assert b[3] == pytest.approx(a[3] + LAM * margin, abs=1e-9)  # bound = lam h - L_f H
+    # the filter's margin_m is that shift of d_thr
+    est, odo, u_nom = [_estimate(d, th, v, chi, (vin, vie))], _odo(v, chi), np.array([0.3, -0.1])
+    with_margin = SafetyFilter(CBFParams(d_thr_m=D_THR, lam=LAM, margin_m=margin), LIMITS,
+                               variant="backup").certify(est, odo, u_nom)
+    shifted = SafetyFilter(CBFParams(d_thr_m=D_THR + margin, lam=LAM), LIMITS,
+                           variant="backup").certify(est, odo, u_nom)
+    assert np.array_equal(with_margin.u_safe, shifted.u_safe)
+    assert np.array_equal(with_margin.h, shifted.h)
+
+
+def test_paper_barrier_ignores_margin_and_horizon():
+    est, odo = [_estimate(200.0, 0.05, 10.0, 0.0, (-10.0, 0.0))], _odo(10.0, 0.0)
+    u_nom = np.array([0.0, 0.0])
+    plain = SafetyFilter(CBFParams(d_thr_m=D_THR)).certify(est, odo, u_nom)
+    other = SafetyFilter(CBFParams(d_thr_m=D_THR, margin_m=7.0, horizon_s=60.0)).certify(
+        est, odo, u_nom)
+    for name in ("u_safe", "h", "cbf_row", "cbf_bound", "slack"):
+        assert np.array_equal(getattr(plain, name), getattr(other, name)), name
+
+
+@pytest.mark.parametrize("bad", [{"margin_m": -1.0}, {"margin_m": math.nan},
+                                 {"horizon_s": 10.0}, {"horizon_s": math.inf}])
+def test_cbf_params_refuse_bad_margin_and_horizon(bad):
+    with pytest.raises(ControlError, match=next(iter(bad))):
+        CBFParams(**bad)
+
+
+def test_horizon_bounds_the_closest_approach_of_parallel_flight():
+    # an intruder 227 m behind, on the ownship's course, 0.4 mm/s faster: holding the course,
+    # the closest approach (225 m) comes after 15,600 s; the horizon puts it at 60 s
+    v, vi, ci = 4.5718, 4.5722, 3.6e-4
+    args = (226.87, 3.0128, v, 0.0, vi * math.cos(ci), vi * math.sin(ci), LIMITS.chi_dot_limit(v))
+    d_inf, tau_inf, esc_inf = closest_backup(*args)
+    d_h, tau_h, esc_h = closest_backup(*args, horizon_s=60.0)
+    assert tau_inf > 1e4 and esc_inf is None
+    assert 0.0 < tau_h <= 60.0 and d_h >= d_inf
+    # the range at tau_h along the chosen backup is the minimum reported
+    pn, pe = own_displacement(tau_h, v, 0.0, esc_h, LIMITS.chi_dot_limit(v))
+    rn = 226.87 * math.cos(3.0128) + args[4] * tau_h - pn
+    re = 226.87 * math.sin(3.0128) + args[5] * tau_h - pe
+    assert math.hypot(rn, re) == pytest.approx(d_h, rel=1e-9)
+
+
+@settings(max_examples=60, deadline=None)
+@given(states)
+def test_a_horizon_beyond_tau_star_changes_nothing(s):
+    d, th, v, chi = s[:4]
+    vin, vie = _v_int(s)
+    a = backup_row_scalars(d, th, v, chi, vin, vie, LAM, D_THR, LIMITS)
+    assume(a[4] < 250.0)
+    # every backup's straight part closes within the horizon too, or it opens: the search
+    # over [0, 1e4 s] finds the same minimum
+    b = backup_row_scalars(d, th, v, chi, vin, vie, LAM, D_THR, LIMITS, horizon_s=1e4)
+    assume(b[4] < 250.0)
+    assert b[0] == pytest.approx(a[0], abs=1e-9) and b[5] == a[5]
+    assert b[1:4] == pytest.approx(a[1:4], rel=1e-9, abs=1e-9)
+
+
+# near-parallel flight: intruder course within 20 deg of the ownship's, speed within 1.5 m/s
+parallel = st.tuples(
+    st.floats(60.0, 400.0), st.floats(-math.pi, math.pi), st.floats(3.8, 10.15),
+    st.floats(-math.pi, math.pi), st.floats(-1.5, 1.5), st.floats(-0.35, 0.35),
+)
+
+
+@settings(max_examples=100, deadline=None)
+@given(parallel, st.floats(-2.5, 2.5), st.floats(-0.28, 0.28))
+def test_h_dot_matches_finite_difference_with_a_horizon(p, u1, u2):
+    d, th, v, chi, dv, dchi = p
+    s = (d, th, v, chi, max(0.0, v + dv), chi + dchi)
+    horizon = 40.0
+
+    def h_at(t):
+        dd, tt, vv, cc = truth.state(t)
+        return backup_row_scalars(dd, tt, vv, cc, *truth.vi, LAM, D_THR, LIMITS,
+                                  horizon_s=horizon)
+
+    truth = Truth(s, (u1, u2))
+    h0, r0, r1, bound, tau, esc = h_at(0.0)
+    hp, hm = h_at(EPS), h_at(-EPS)
+    assume(hp[5] == esc and hm[5] == esc)
+    if esc is not None:
+        turns = {wrap_turn(esc - s[3] - k * u2 * EPS) >= 0.0 for k in (-1, 0, 1)}
+        assume(len(turns) == 1)
+    t1 = 0.0 if esc is None else abs(wrap_turn(esc - s[3])) / LIMITS.chi_dot_limit(s[2])
+    assume(abs(tau - t1) > 0.05 and tau > 0.05)
+    assert tau <= horizon + 1e-9
+    h_dot_fd = (hp[0] - hm[0]) / (2 * EPS)
+    h_dot = -(r0 * u1 + r1 * u2) - (LAM * h0 - bound)
+    assert h_dot == pytest.approx(h_dot_fd, abs=1e-4 * (1.0 + s[4] + s[2]) + 1e-5 * abs(h_dot_fd))
+
+
+def test_nonfinite_coasted_estimate_fails_safe():
+    # a coasted track whose numbers went NaN (odometry lost mid-coast) is not certified
+    # against: the filter brakes and holds course and says so
+    filt = SafetyFilter(CBFParams(d_thr_m=D_THR, margin_m=3.0, horizon_s=120.0), LIMITS,
+                        variant="backup")
+    est = _estimate(60.0, 1.2, 10.0, 0.0, (5.0, 0.0))
+    bad = IntruderEstimate(est.track_id, est.time_s, math.nan, est.theta_rad, est.d_dot_mps,
+                           est.theta_dot_rad_s, est.v_int_ne, est.chi_int_rad)
+    res = filt.certify([bad], _odo(10.0, 0.0), np.array([0.5, 0.1]))
+    assert res.status == "fail_safe:nonfinite_estimate" and res.active
+    assert res.u_safe[1] == 0.0 and res.u_safe[0] == LIMITS.box_scalars(10.0)[0]
+
+
+@pytest.mark.parametrize("u", [(0.0, 0.0), (0.5, 0.05), (-1.0, -0.1), (2.0, 0.2)])
+def test_h_dot_matches_finite_difference_where_the_horizon_binds(u):
+    # an intruder 339 m behind, 0.85 m/s faster, on nearly the ownship's course: the best
+    # backup turns onto the intruder's course and its closest approach lies beyond the
+    # horizon, so the minimiser sits at the horizon, and the row is the derivative of the
+    # range there (Danskin at the interval's end)
+    horizon = 60.0
+    truth = Truth((338.6, 3.058, 4.56, 0.0, 5.41, -0.083), u)
+
+    def h_at(t):
+        dd, tt, vv, cc = truth.state(t)
+        return backup_row_scalars(dd, tt, vv, cc, *truth.vi, LAM, D_THR, LIMITS,
+                                  horizon_s=horizon)
+
+    h0, r0, r1, bound, tau, esc = h_at(0.0)
+    hp, hm = h_at(EPS), h_at(-EPS)
+    assert tau == pytest.approx(horizon) and hp[5] == esc == hm[5]
+    h_dot_fd = (hp[0] - hm[0]) / (2 * EPS)
+    h_dot = -(r0 * u[0] + r1 * u[1]) - (LAM * h0 - bound)
+    assert esc is not None
+    assert h_dot == pytest.approx(h_dot_fd, abs=1e-4 * (1.0 + 5.41 + 4.56) + 1e-5 * abs(h_dot_fd))
