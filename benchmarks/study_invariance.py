@@ -1,6 +1,7 @@
 """Closed-loop invariance study of the safety filter's barriers: ``paper`` against ``backup``.
 
-``python3 -m benchmarks.study_invariance [--encounters N] [--seed S] [--out FILE.json]``
+``python3 -m benchmarks.study_invariance [--encounters N] [--seed S] [--out FILE.json]
+[--variants paper,backup] [--backup-set KEY=VALUE ...]``
 
 Random encounters flown by the real loop (JSBSim intruder, the embedded ArduCopter-like
 ownship, truth perception, the filter at 50 Hz), the same encounters for both variants:
@@ -10,7 +11,8 @@ project's airframes fly no faster), geometry head-on / overtake / crossing (angl
 time to the nominal CPA uniform on [20, 35] s, d_thr = 30 m. Per variant it prints: runs that
 went infeasible (a relaxed step), runs infeasible while h <= 0 (a relaxed step whose h said
 safe), runs that lost separation (and of those, the ones with no infeasible step), and the
-closest approach in d_thr units.
+closest approach in d_thr units. ``--backup-set`` adds card overrides to the backup variant's
+runs only (e.g. ``cbf.margin_m=3``, ``cbf.horizon_s=120``: BARRIERS.md section 5).
 
 Could any input have avoided the loss? For the first infeasible step of every such run, the
 truth state at that step (ownship speed and course from its velocity, the intruder's
@@ -62,11 +64,11 @@ def draw_encounters(n: int, seed: int) -> list[dict]:
     return out
 
 
-def _card(settings: dict, variant: str):
+def _card(settings: dict, variant: str, extra: tuple[str, ...] = ()):
     """E1-above with the encounter's settings, truth perception, nothing randomised."""
     over = [f"{k}={json.dumps(v)}" for k, v in settings.items()]
     card = load_card("E1-above", [*over, f"cbf.variant={json.dumps(variant)}",
-                                  "perception.mode=\"truth\""])
+                                  "perception.mode=\"truth\"", *extra])
     return dataclasses.replace(card, randomise=())
 
 
@@ -113,13 +115,14 @@ def escape_search(state: np.ndarray, limits: ActuationLimits, dt: float = 0.05,
     return float(best.max())
 
 
-def study(n: int, seed: int) -> dict:
+def study(n: int, seed: int, variants: tuple[str, ...] = VARIANTS,
+          backup_set: tuple[str, ...] = ()) -> dict:
     encounters = draw_encounters(n, seed)
-    runs = {v: [] for v in VARIANTS}
+    runs = {v: [] for v in variants}
     t0 = time.perf_counter()
     for i, settings in enumerate(encounters):
-        for variant in VARIANTS:
-            card = _card(settings, variant)
+        for variant in variants:
+            card = _card(settings, variant, backup_set if variant == "backup" else ())
             run = run_encounter(card, "visafe", run_index=0)
             log = run.log
             cols = {name: log.column(name) for name in (
@@ -148,7 +151,7 @@ def study(n: int, seed: int) -> dict:
                            escape_best_min_range_m=best, escape_avoidable=best >= d_thr)
             runs[variant].append(rec)
         print(f"encounter {i + 1}/{n} done ({time.perf_counter() - t0:.0f} s)", file=sys.stderr)
-    return {"encounters": n, "seed": seed, "runs": runs}
+    return {"encounters": n, "seed": seed, "backup_set": list(backup_set), "runs": runs}
 
 
 def summarise(doc: dict) -> list[str]:
@@ -174,8 +177,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--encounters", type=int, default=100)
     parser.add_argument("--seed", type=int, default=15)
     parser.add_argument("--out", default=None, help="write every run's record as JSON here")
+    parser.add_argument("--variants", default=",".join(VARIANTS),
+                        help="comma-separated, of: " + ", ".join(VARIANTS))
+    parser.add_argument("--backup-set", action="append", default=[], metavar="KEY=VALUE",
+                        help="card override for the backup variant's runs (repeatable)")
     args = parser.parse_args(argv)
-    doc = study(args.encounters, args.seed)
+    variants = tuple(v for v in args.variants.split(",") if v)
+    if not variants or any(v not in VARIANTS for v in variants):
+        parser.error(f"--variants {args.variants!r}: allowed a comma-separated subset of "
+                     f"{', '.join(VARIANTS)}")
+    doc = study(args.encounters, args.seed, variants, tuple(args.backup_set))
     if args.out:
         with open(args.out, "w") as f:
             json.dump(doc, f, indent=1)
