@@ -36,8 +36,14 @@ the row: the QP is feasible (the proof and its conditions are in BARRIERS.md).
 
 dd/dv and dd/dchi at fixed tau* come from the closed-form trajectory's derivatives
 (:func:`displacement_gradient`; it is smooth in (v, chi) at fixed tau: the arc's end and the
-straight part join with equal velocity). Scalars use ``math`` where they are few; the
-candidates and the arc samples are one numpy evaluation.
+straight part join with equal velocity). Everything is plain floats and Python complex
+numbers (the arrays would be tiny: numpy's per-call overhead cost more than the arithmetic);
+the arcs share two sampled circles and are sampled only where a bound says they could matter
+(:func:`closest_backup`).
+
+Options for estimated (not exact) states, BARRIERS.md section 5: the filter passes d_thr plus
+its margin (``CBFParams.margin_m``) as ``d_thr_m``, and a finite ``horizon_s``
+(``CBFParams.horizon_s``) cuts the closest-approach search at tau = horizon_s.
 """
 
 from __future__ import annotations
