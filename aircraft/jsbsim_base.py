@@ -6,6 +6,7 @@ Airframe classes build on it and add their flight control.
 
 from __future__ import annotations
 
+import importlib.resources
 import os
 from pathlib import Path
 
@@ -17,7 +18,7 @@ from aircraft.geodesy import FEET_PER_METRE, Site
 from aircraft.state import AircraftState
 from aircraft.wind import Wind
 
-MODELS_ROOT = Path(__file__).resolve().parent / "models"
+MODELS_ROOT = Path(str(importlib.resources.files("aircraft"))).resolve() / "models"
 """JSBSim root directory: ``aircraft/<model>/<model>.xml``, ``engine/``, ``systems/``."""
 
 _FT = 0.3048

@@ -32,6 +32,8 @@ Flight modes (:attr:`VtolQuadplane.flight_mode`):
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import ClassVar
 
 import numpy as np
 
@@ -103,26 +105,26 @@ class VtolQuadplane:
         turbulence_seed: seed of JSBSim's turbulence generator.
     """
 
-    GROUND_SPEED_MIN_MPS = 18.0
-    GROUND_SPEED_MAX_MPS = 30.0
-    AIRSPEED_MIN_MPS = 16.0
-    AIRSPEED_MAX_MPS = 35.0
-    ALTITUDE_MIN_M = 10.0
-    ALTITUDE_MAX_M = 1500.0
-    GUIDANCE_HZ = 30.0
+    GROUND_SPEED_MIN_MPS: ClassVar[float] = 18.0
+    GROUND_SPEED_MAX_MPS: ClassVar[float] = 30.0
+    AIRSPEED_MIN_MPS: ClassVar[float] = 16.0
+    AIRSPEED_MAX_MPS: ClassVar[float] = 35.0
+    ALTITUDE_MIN_M: ClassVar[float] = 10.0
+    ALTITUDE_MAX_M: ClassVar[float] = 1500.0
+    GUIDANCE_HZ: ClassVar[float] = 30.0
     """Nominal rate of the Python outer loops; the divider is round(physics rate / this)."""
-    BANK_MAX_RAD = math.radians(30.0)
-    CLIMB_RATE_MAX_MPS = 3.0
-    HOVER_SPEED_MAX_MPS = 8.0
+    BANK_MAX_RAD: ClassVar[float] = math.radians(30.0)
+    CLIMB_RATE_MAX_MPS: ClassVar[float] = 3.0
+    HOVER_SPEED_MAX_MPS: ClassVar[float] = 8.0
     """Top ground speed flown on the lift rotors (hover mode), m/s."""
-    HOVER_TILT_MAX_RAD = math.radians(15.0)
-    TRANSITION_AIRSPEED_MPS = 17.0
-    BACK_TRANSITION_AIRSPEED_MPS = 15.0
+    HOVER_TILT_MAX_RAD: ClassVar[float] = math.radians(15.0)
+    TRANSITION_AIRSPEED_MPS: ClassVar[float] = 17.0
+    BACK_TRANSITION_AIRSPEED_MPS: ClassVar[float] = 15.0
     """Airspeed at which a back-transition hands over from the wing to the lift rotors, m/s."""
-    TRANSITION_FADE_S = 2.0
-    TRANSITION_THROTTLE = 0.9
+    TRANSITION_FADE_S: ClassVar[float] = 2.0
+    TRANSITION_THROTTLE: ClassVar[float] = 0.9
 
-    DIMENSIONS = AirframeDimensions(
+    DIMENSIONS: ClassVar[AirframeDimensions] = AirframeDimensions(
         name="vtol",
         frontal_diagonal_m=round(math.hypot(_SPAN_M, _HEIGHT_M), 3),
         span_m=_SPAN_M,
@@ -211,7 +213,8 @@ class VtolQuadplane:
         self._initialised = False
         self._mode = "cruise"
         self._outer = self._guide
-        self._inner = None  # multirotor attitude loop, every step in hover / transition
+        # multirotor attitude loop, every step in hover / transition
+        self._inner: Callable[[], None] | None = None
         # multirotor state
         self._phi_c = 0.0
         self._theta_c = 0.0

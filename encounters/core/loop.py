@@ -31,6 +31,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 
@@ -60,6 +61,7 @@ from visafe.control import (
     NominalController,
     SetpointConverter,
 )
+from visafe.control.setpoint import SetpointBasis
 from visafe.stack import AvoidanceSetup, StackError, build
 from visafe.stack.checks import call_part, check_avoidance_command
 from visafe.types import IntruderEstimate, Odometry
@@ -94,7 +96,7 @@ class EncounterRun:
     initial: InitialConditions
     wall_time_s: float
     solve_times_s: np.ndarray
-    perception: object = None
+    perception: object | None = None
     link_stats: dict[str, int] | None = None
 
 
@@ -278,15 +280,15 @@ def run_encounter(
             tape.start_recording(key, len(flown.intruders))
             taped_steps = state_steps(end_tick, perception_p, physics_p)
     for k, (intr_card, start) in enumerate(zip(flown.intruders, ic.intruders, strict=True)):
-        if replaying:
+        if replaying and tape is not None:
             intruders.append(ReplayedIntruder(tape, k))
             continue
         airframe = aircraft.load(intr_card.platform, site, wind, physics_p / TICK_HZ,
                                  seeds.intruder_turbulence_seed_of(k))
         airframe.reset(start.p_ned, start.v_ned, start.chi_rad)
         airframe.command_course(start.chi_rad, intr_card.speed_mps, float(-start.p_ned[2]))
-        intruders.append(RecordingIntruder(airframe, tape, k, taped_steps) if recording
-                         else airframe)
+        intruders.append(RecordingIntruder(airframe, tape, k, taped_steps)
+                         if recording and tape is not None else airframe)
         if intr_card.manoeuvre:
             schedules.append((k, ScheduledFlight(airframe, segments_of(intr_card), start.chi_rad,
                                                  intr_card.speed_mps, float(-start.p_ned[2]))))
@@ -331,7 +333,8 @@ def run_encounter(
         kp_chi=flown.controller.kp_chi, kd_chi=flown.controller.kd_chi,
         p_route_ne=ic.p_own_ned[:2], lookahead_m=flown.controller.lookahead_m,
     )
-    converter = SetpointConverter(control_p / TICK_HZ, basis=flown.controller.setpoint_basis,
+    basis = cast(SetpointBasis, flown.controller.setpoint_basis)  # one of them: checked at load
+    converter = SetpointConverter(control_p / TICK_HZ, basis=basis,
                                   limits=limits, z_ref_m=float(ic.p_own_ned[2]))
     converter.reset(flown.ownship.speed_mps, ic.chi_own_rad)
     metrics_of = [SeparationMetrics(flown.thresholds.nmac_horizontal_m,
@@ -365,18 +368,20 @@ def run_encounter(
     own_floats: Callable[[], tuple[float, ...]] | None = getattr(ownship, "state_floats", None)
     try:
         ownship.reset(ic.p_own_ned, ic.v_own_ned, ic.chi_own_rad, 0)
-        own: OwnshipOdometry | None = ownship.odometry()
+        own_start = ownship.odometry()
+        own: OwnshipOdometry | None = own_start
         # the intruder's truth: plain floats every physics tick (metrics, log); the
         # AircraftState only where perception needs one (it costs ~10 us to build)
         floats_of = [a.read_state_floats() for a in intruders]
         int_floats = floats_of[0]
         int_states: list[AircraftState] | None = None
         odo: Odometry | None = None
-        own_p, own_v = own.p_ned.tolist(), own.v_ned.tolist()
+        own_p, own_v = own_start.p_ned.tolist(), own_start.v_ned.tolist()
         for m, f in zip(metrics_of, floats_of, strict=True):
             m.update(0.0, own_p, own_v, f[0:3], f[3:6])
         if build_fault is not None:
             raise build_fault
+        assert perception is not None  # built, or build_fault was raised
         for tick in _event_ticks(end_tick, (perception_p, fusion_p, control_p, physics_p)):
             t = tick / TICK_HZ
             if tick % perception_p == 0 and (sensing or on_frame is not None):
@@ -418,7 +423,7 @@ def run_encounter(
                     u_safe = u_nom
                 control_steps += 1
                 command = converter.convert(u_safe, odo)
-                result = ownship.send_setpoint(
+                result: object = ownship.send_setpoint(  # type: ignore[func-returns-value]
                     VelocitySetpoint(command.v_ned, command.yaw_rate_rad_s), tick)
                 clips += bool(getattr(result, "clipped", False))
                 est = estimates[0] if estimates else None
@@ -480,9 +485,9 @@ def run_encounter(
             if close is not None:
                 close()
 
-    if recording and outcome_override is None and simulated_tick == end_tick:
+    if tape is not None and recording and outcome_override is None and simulated_tick == end_tick:
         tape.complete = True
-    elif replaying:
+    elif tape is not None and replaying:
         tape.replays += 1
     summaries = [m.summary() for m in metrics_of]
     worst = min(range(n_int), key=lambda k: (summaries[k].separation_min_m, k))

@@ -107,6 +107,7 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
+from dataclasses import fields as dataclass_fields
 
 import numpy as np
 import osqp
@@ -190,11 +191,19 @@ def _certified(**fields: object) -> CertifiedCommand:
     The generated frozen __init__ sets each of the 13 fields through object.__setattr__,
     which cost 19 us per call on the loaded 2-core build machine (plain class: 3 us), a
     third of the certify budget. The instance is the same (same fields, eq, repr, still
-    frozen); the unit tests check the field names match the dataclass's.
+    frozen); the unit tests check the field names match the dataclass's. In the compiled build
+    (mypyc) CertifiedCommand is a native class without an instance ``__dict__``, whose own
+    __init__ is the fast one: it is called instead.
     """
+    if _NATIVE_CERTIFIED:
+        return CertifiedCommand(**fields)  # type: ignore[arg-type]
     obj = object.__new__(CertifiedCommand)
     obj.__dict__.update(fields)
     return obj
+
+
+_NATIVE_CERTIFIED = hasattr(CertifiedCommand, "__mypyc_attrs__")
+"""True when CertifiedCommand is a mypyc native class (the compiled build)."""
 
 
 def _without_rows(u_safe: np.ndarray, u_nom: np.ndarray, active: bool, status: str) -> CertifiedCommand:
@@ -480,7 +489,7 @@ class SafetyFilter:
         if not rows:
             return _without_rows(target, u_nom, active=True, status=status)
         res = self._filter(rows, target, box)
-        fields = dict(vars(res))
+        fields = {f.name: getattr(res, f.name) for f in dataclass_fields(res)}  # no vars(): slots
         fields.update(u_nom=u_nom, active=True, status=status)
         return _certified(**fields)
 

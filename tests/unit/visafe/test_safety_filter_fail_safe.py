@@ -233,12 +233,18 @@ def hovering():
     return est, o
 
 
-def _no_osqp(f):
-    def refuse():
-        raise AssertionError("OSQP was called for a zero row")
+class _RefusingSolver:
+    """Test double of OSQP's compiled solver: any use fails the test."""
 
-    f._hard.solve = refuse
-    f._rel.solve = refuse
+    def __getattr__(self, name):
+        raise AssertionError(f"OSQP was called for a zero row ({name})")
+
+
+def _no_osqp(f):
+    # the solver behind each QP is replaced (the QP objects themselves may be compiled classes,
+    # whose methods cannot be patched)
+    f._hard._ext = _RefusingSolver()
+    f._rel._ext = _RefusingSolver()
 
 
 def test_zero_row_with_positive_bound_is_decided_without_osqp(filt):
@@ -408,16 +414,31 @@ def test_answer_does_not_depend_on_the_warm_start_history(history, case):
         np.testing.assert_allclose(a.u_safe, exact, atol=1e-6)
 
 
+class _StoppedShortSolver:
+    """Test double around OSQP's compiled solver: it solves, then reports that it stopped short.
+
+    The cold retry's warm start is skipped (the solver's state stays the real one's).
+    """
+
+    class _Info:
+        status_val = -2
+        status = "maximum iterations reached"
+
+    def __init__(self, solver):
+        self._solver = solver
+        self.info = self._Info()
+
+    def warm_start(self, *_args):
+        pass
+
+    def __getattr__(self, name):
+        return getattr(self._solver, name)
+
+
 def _forced_fallback(f: SafetyFilter) -> SafetyFilter:
     """Make both OSQP problems of f report that they stopped short: every solve falls back."""
     for qp in (f._hard, f._rel):
-        solve = qp.solve
-
-        def stopped(solve=solve):
-            x, _ = solve()
-            return x, "maximum_iterations_reached"
-
-        qp.solve = stopped
+        qp._ext = _StoppedShortSolver(qp._ext)
     return f
 
 
