@@ -4,6 +4,7 @@ Public API: :func:`load`, :func:`dimensions`, :data:`PLATFORMS`, and the types b
 ``aircraft`` imports no other project package.
 """
 
+import visafe_sim_compiled  # noqa: F401  (first: the compiled build's import hook, README)
 from aircraft.base import AircraftError, Airframe, CommandResult, VelocityControlled
 from aircraft.geodesy import Site
 from aircraft.registry import PLATFORMS, dimensions, load

@@ -10,3 +10,5 @@ cli         the visafe-sim subcommands, one module each
 Imports flow one way: core imports no other room; campaign imports core; flighttest imports
 core and campaign; training imports core; cli may import all (tests/unit/test_import_directions.py).
 """
+
+import visafe_sim_compiled  # noqa: F401  (first: the compiled build's import hook, README)

@@ -15,7 +15,9 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
+from importlib import metadata
 
+import visafe_sim_compiled
 from aircraft.base import AircraftError
 from encounters.cli import (
     batch,
@@ -57,9 +59,20 @@ class _Parser(argparse.ArgumentParser):
         raise SystemExit(EXIT_USAGE)
 
 
+def version_line() -> str:
+    """``visafe-sim VERSION (compiled ...)`` or ``(pure Python: why)``: the build this process runs."""
+    try:
+        version = metadata.version("visafe-sim")
+    except metadata.PackageNotFoundError:
+        version = "(not installed)"
+    return f"visafe-sim {version} ({visafe_sim_compiled.status().reason})"
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
     parser = _Parser(prog="visafe-sim", description="ViSafe mid-air encounter simulator")
+    parser.add_argument("--version", action="version", version=version_line(),
+                        help="the version and whether the compiled build is active")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for module in SUBCOMMANDS.values():
         module.add_parser(sub)
