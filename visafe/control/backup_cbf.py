@@ -66,6 +66,7 @@ _UNITS = [complex(math.cos(o), math.sin(o)) for o in _OFFSETS]  # e^{i offset}
 _ESCAPES = tuple(zip(range(_N_ESC), _OFFSETS, _UNITS, strict=True))
 _FIRST = operator.itemgetter(0)
 _ARC_STEP = complex(math.cos(math.pi / ARC_SAMPLES), math.sin(math.pi / ARC_SAMPLES))
+_ARC_STEP_RIGHT = _ARC_STEP.conjugate()
 _N_OVER_PI = ARC_SAMPLES / math.pi
 _NEWTON_STEPS = 6  # at most; it stops once converged
 _TWO_PI = 2.0 * math.pi
@@ -203,8 +204,11 @@ def closest_backup(
     # (range d) and its end (z1, exact)
     dt = math.pi * inv_om / ARC_SAMPLES
     v_dt = v_int * dt
-    circles = {True: [[d_m], [0], r0 - ke, ke, _ARC_STEP],
-               False: [[d_m], [0], r0 + ke, -ke, _ARC_STEP.conjugate()]}
+    pmin_l: list[float] = [d_m]  # left circle: running minimum of the range up to sample j
+    parg_l: list[int] = [0]  # and the sample where it is reached
+    pmin_r: list[float] = [d_m]  # right circle
+    parg_r: list[int] = [0]
+    q_l, q_r = ke, -ke  # k e^{i omega tau_j} at the last sample taken
     bar, win = hold_d, None  # to beat: the hold backup, then the best turning backup
     for cand in cands:
         u_c, c = cand[0], cand[1]
@@ -216,11 +220,14 @@ def closest_backup(
         m = math.ceil(abs(delta) * _N_OVER_PI) - 1  # samples strictly inside the arc
         if m > ARC_SAMPLES - 1:
             m = ARC_SAMPLES - 1
-        circle = circles[delta >= 0.0]
-        pmin, parg = circle[0], circle[1]
+        left = delta >= 0.0
+        pmin, parg = (pmin_l, parg_l) if left else (pmin_r, parg_r)
         j = len(pmin)
         if j <= m:  # extend this circle's samples to m
-            a0, q, step = circle[2], circle[3], circle[4]  # q = k e^{i omega tau_(j-1)}
+            if left:
+                a0, q, step = a_l, q_l, _ARC_STEP
+            else:
+                a0, q, step = a_r, q_r, _ARC_STEP_RIGHT
             a0 += v_dt * (j - 1)  # a0 + v_int tau_(j-1)
             dmin, jmin = pmin[-1], parg[-1]
             while j <= m:
@@ -232,7 +239,10 @@ def closest_backup(
                 pmin.append(dmin)
                 parg.append(jmin)
                 j += 1
-            circle[3] = q
+            if left:
+                q_l = q
+            else:
+                q_r = q
         if m > 0:
             d_arc, j_arc = pmin[m], parg[m]
         else:
