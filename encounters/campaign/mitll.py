@@ -34,6 +34,15 @@ envelope or whose altitude the pairing model's ownship cannot meet (its altitude
 rejected, i.e. the model is conditioned on encounters the cards can fly; the acceptance rate
 is reported. Cards fly constant velocities, so the track's accelerations, vertical rates and
 turns are written beside the cards (``tracks.csv``), not flown.
+
+Weighted (``visafe-sim sample FILE --proposal [NAME]``): the MIT LL model stays the target;
+the pairing's variables are drawn from the pairing model's proposal (its default or named
+one), the intruder from the network as before. Each accepted draw's raw weight is the
+pairing's p / q of the values it drew; because acceptance depends on the drawn vertical miss,
+the target is p(x | accepted) and the proposal q(x | accepted), whose ratio is
+(p / q) P_q(accepted) / P_p(accepted). The mean raw weight of the accepted draws estimates
+P_p / P_q, so the weights are self-normalised: w_i = raw w_i / mean(raw w) (their mean is 1).
+The estimates are then ratio estimators; their intervals treat the weights as fixed.
 """
 
 from __future__ import annotations
@@ -47,7 +56,7 @@ from typing import Any
 
 import numpy as np
 
-from encounters.campaign.encounter_model import EncounterModel, load_model
+from encounters.campaign.encounter_model import DRAW_DECIMALS, EncounterModel, load_model
 from encounters.core.cards import SEED_MAX
 from encounters.core.errors import CardError
 
@@ -360,7 +369,8 @@ class PairedSample:
     """One paired encounter: like :class:`encounters.campaign.importance.Sample` plus its track.
 
     track: the intruder's 1 Hz track (see :meth:`BayesNet.track`); tries: draws of the
-    network until this one was accepted.
+    network until this one was accepted. log_target - log_proposal is the log of the
+    (self-normalised) weight; both 0 for a draw from the model itself.
     """
 
     index: int
@@ -374,8 +384,8 @@ class PairedSample:
 
     @property
     def weight(self) -> float:
-        """Unit weight: drawn from the (conditioned) model itself."""
-        return 1.0
+        """Importance weight (1: drawn from the (conditioned) model itself)."""
+        return math.exp(self.log_target - self.log_proposal)
 
 
 @dataclass(frozen=True)
@@ -438,17 +448,23 @@ class PairedModel:
         return self.pairing.card_mapping({k: v for k, v in draw.items() if not k.startswith("mitll.")},
                                          card_id, seed)
 
-    def draw_one(self, index: int, seed: int) -> PairedSample:
-        """Draw ``index`` (``SeedSequence(seed, spawn_key=(index,))``), rejecting what cards cannot fly."""
+    def draw_one(self, index: int, seed: int, proposal: bool = False) -> PairedSample:
+        """Draw ``index`` (``SeedSequence(seed, spawn_key=(index,))``), rejecting what cards cannot fly.
+
+        With ``proposal`` the pairing is drawn from its proposal and the sample carries the raw
+        weight p / q of the pairing's values (normalised by :meth:`draw_samples`).
+        """
         rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed, spawn_key=(index,))))
         iv, il = self.net.index("v"), self.net.index("L")
         for tries in range(1, MAX_TRIES + 1):
-            draw = self.pairing.draw(rng)
+            draw = self.pairing.rounded(self.pairing.draw(rng, proposal=proposal))
+            log_w = self.pairing.log_density(draw) - self.pairing.log_density(draw, True) \
+                if proposal else 0.0
             bins = self.net.sample_initial(1, rng)[0]
             speed_kt = self.net.value(iv, int(bins[iv]), rng)
             alt_ft = self.net.value(il, int(bins[il]), rng)
-            speed, alt_int_m = speed_kt * KT_TO_MPS, alt_ft * FT_TO_M
-            alt_own_m = alt_int_m - float(draw["vertical_miss_m"])
+            speed, alt_int_m = round(speed_kt * KT_TO_MPS, DRAW_DECIMALS), alt_ft * FT_TO_M
+            alt_own_m = round(alt_int_m - float(draw["vertical_miss_m"]), DRAW_DECIMALS)
             lo, hi = self.speeds_mps
             if not (lo <= speed <= hi and self.altitude_m[0] <= alt_own_m <= self.altitude_m[1]):
                 continue
@@ -464,15 +480,24 @@ class PairedModel:
             draw.update({"mitll.G": g, "mitll.A": a, "mitll.altitude_ft": alt_int_m / FT_TO_M,
                          "mitll.airspeed_kt": speed / KT_TO_MPS,
                          "mitll.hdot_ft_min": float(track["hdot_ft_min"][0]), "mitll.tries": tries})
-            return PairedSample(index, f"{self.name}-{index:05d}", draw, 0.0, 0.0, card_seed,
+            return PairedSample(index, f"{self.name}-{index:05d}", draw, log_w, 0.0, card_seed,
                                 track, tries)
         raise CardError(self.source, "", f"no draw of {MAX_TRIES} fits the cards (platform "
                                          f"{self.platform} {lo:g}-{hi:g} m/s, ownship "
                                          f"{self.altitude_m[0]:g}-{self.altitude_m[1]:g} m)")
 
-    def draw_samples(self, n: int, seed: int) -> list[PairedSample]:
-        """Draws 0 .. n-1."""
-        return [self.draw_one(i, seed) for i in range(n)]
+    def draw_samples(self, n: int, seed: int, proposal: bool = False) -> list[PairedSample]:
+        """Draws 0 .. n-1 (weighted and self-normalised with ``proposal``: see the module docstring).
+
+        A weighted draw's log_target is its raw log weight, its log_proposal the log of the mean
+        raw weight of the n draws, so that ``weight`` is the normalised one.
+        """
+        samples = [self.draw_one(i, seed, proposal) for i in range(n)]
+        if not proposal or not samples:
+            return samples
+        raw = np.array([s.log_target for s in samples])
+        log_mean = float(np.logaddexp.reduce(raw) - math.log(raw.size))
+        return [dataclasses.replace(s, log_proposal=log_mean) for s in samples]
 
 
 @dataclass(frozen=True)

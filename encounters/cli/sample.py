@@ -64,11 +64,12 @@ def cmd_sample(args: argparse.Namespace) -> int:
     from encounters.campaign import mitll
 
     if mitll.is_mitll_file(args.model):
-        if args.proposal:
-            raise VisafeSimError("--proposal: an MIT LL model file has no proposal here; draw "
-                                 "from it plainly")
         model = mitll.load_paired_model(args.model, args.mitll_pairing, args.mitll_platform,
                                         args.overrides)
+        if args.proposal:  # the network stays the target; the pairing's proposal weights it
+            import dataclasses
+
+            model = dataclasses.replace(model, pairing=model.pairing.with_proposal(args.proposal))
     else:
         model = load_model(args.model, args.overrides)
         if args.proposal:
@@ -82,7 +83,8 @@ def cmd_sample(args: argparse.Namespace) -> int:
             "model": {"name": model.name, "source": model.source, "description": model.description,
                       "sources": list(model.sources), "nmac": model.nmac,
                       "fixed": dict(model.fixed)}}
-    samples = model.draw_samples(args.n, args.seed) if hasattr(model, "draw_samples") else \
+    samples = model.draw_samples(args.n, args.seed, proposal=bool(args.proposal)) \
+        if hasattr(model, "draw_samples") else \
         imp.draw_samples(model, args.n, args.seed, proposal=bool(args.proposal))
     paths, unvalidated = imp.write_samples(model, samples, args.out, meta)
     w = [s.weight for s in samples]

@@ -105,8 +105,10 @@ def test_paired_cards_fly_inside_the_platform_envelope():
         own = data["ownship"]["altitude_m"]
         assert 60.0 <= own <= 120.0
         dz = data["intruder"]["vertical_offset_m"] * (1 if data["intruder"]["horizon"] == "above" else -1)
-        assert own + dz == pytest.approx(s.draw["mitll.altitude_ft"] * FT_TO_M)
-        assert s.track["airspeed_kt"][0] * KT_TO_MPS == pytest.approx(data["intruder"]["speed_mps"])
+        # the cards carry 3 decimals (each value rounded by at most 0.5 mm or 0.5 mm/s)
+        assert own + dz == pytest.approx(s.draw["mitll.altitude_ft"] * FT_TO_M, abs=1.1e-3)
+        assert s.track["airspeed_kt"][0] * KT_TO_MPS == pytest.approx(data["intruder"]["speed_mps"],
+                                                                     abs=5.1e-4)
         assert s.tries >= 1 and math.isfinite(s.track["altitude_ft"][-1])
 
 
@@ -119,3 +121,27 @@ def test_malformed_file_is_refused_by_section(tmp_path):
     with pytest.raises(CardError) as err:
         read_bayes_net(bad)
     assert err.value.key == "N_initial" and "bad.txt" in str(err.value)
+
+
+def test_weighted_draws_keep_the_network_as_target_and_self_normalise(tmp_path, capsys):
+    """With the pairing drawn from its proposal: raw weights p / q of the pairing's values,
+    normalised to mean 1 (acceptance depends on the drawn vertical miss); the intruder and the
+    acceptance rule are the network's as before."""
+    model = load_paired_model(FWSE, "crewed_fixed_wing", "c172")
+    plain = model.draw_samples(8, seed=4)
+    weighted = model.draw_samples(8, seed=4, proposal=True)
+    assert all(s.weight == 1.0 for s in plain)
+    w = np.array([s.weight for s in weighted])
+    assert w.mean() == pytest.approx(1.0, abs=1e-12) and w.std() > 0.05
+    raw = np.exp([s.log_target for s in weighted])
+    assert w == pytest.approx(raw / raw.mean())
+    lo, hi = PLATFORM_SPEEDS_MPS["c172"]
+    assert all(lo <= s.draw["intruder.speed_mps"] <= hi for s in weighted)
+    assert weighted[0].draw != plain[0].draw  # the pairing is drawn from another density
+    from encounters.cli import main
+
+    out = tmp_path / "s"
+    assert main(["sample", str(FWSE), "--n", "3", "--seed", "4", "--proposal", "--out", str(out)]) == 0
+    assert "proposal, weighted" in capsys.readouterr().out
+    rows = (out / "samples.csv").read_text().splitlines()[1:]
+    assert sum(float(r.rsplit(",", 1)[1]) for r in rows) == pytest.approx(3.0)
