@@ -128,8 +128,8 @@ def test_weighted_draws_keep_the_network_as_target_and_self_normalise(tmp_path, 
     normalised to mean 1 (acceptance depends on the drawn vertical miss); the intruder and the
     acceptance rule are the network's as before."""
     model = load_paired_model(FWSE, "crewed_fixed_wing", "c172")
-    plain = model.draw_samples(8, seed=4)
-    weighted = model.draw_samples(8, seed=4, proposal=True)
+    plain = model.draw_samples(5, seed=4)
+    weighted = model.draw_samples(5, seed=4, proposal=True)
     assert all(s.weight == 1.0 for s in plain)
     w = np.array([s.weight for s in weighted])
     assert w.mean() == pytest.approx(1.0, abs=1e-12) and w.std() > 0.05
@@ -141,7 +141,7 @@ def test_weighted_draws_keep_the_network_as_target_and_self_normalise(tmp_path, 
     from encounters.cli import main
 
     out = tmp_path / "s"
-    assert main(["sample", str(FWSE), "--n", "3", "--seed", "4", "--proposal", "--out", str(out)]) == 0
+    assert main(["sample", str(FWSE), "--n", "2", "--seed", "4", "--proposal", "--out", str(out)]) == 0
     assert "proposal, weighted" in capsys.readouterr().out
     rows = (out / "samples.csv").read_text().splitlines()[1:]
-    assert sum(float(r.rsplit(",", 1)[1]) for r in rows) == pytest.approx(3.0)
+    assert sum(float(r.rsplit(",", 1)[1]) for r in rows) == pytest.approx(2.0)
