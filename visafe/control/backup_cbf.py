@@ -57,7 +57,7 @@ from visafe.control.nominal import ActuationLimits
 
 ESCAPE_OFFSETS_RAD = np.radians(np.arange(0.0, 360.0, 30.0))
 """(12,) escape courses of the turning backups relative to the intruder's course, rad."""
-ARC_SAMPLES = 12
+ARC_SAMPLES = 24
 """Samples per half turn of the two turning circles searched for the arcs' closest approach
 (7.5 deg of turn apart), besides each arc's start and end."""
 _OFFSETS = ESCAPE_OFFSETS_RAD.tolist()
