@@ -11,6 +11,7 @@ switches, through environment variables (inherited by spawned workers):
 - RUN_DOUBLE_FAIL_INDEX: raise RuntimeError for this run index;
 - RUN_DOUBLE_FAIL_FLAG: raise RuntimeError while this file exists;
 - RUN_DOUBLE_DIE_INDEX: os._exit(1) the worker on this run index (a dying worker);
+- RUN_DOUBLE_DIE_POLICY: with RUN_DOUBLE_DIE_INDEX, die only on this policy's run;
 - RUN_DOUBLE_NOMINAL_WEATHER: let the nominal result depend on the weather.
 """
 
@@ -54,7 +55,8 @@ def fake_run_encounter(card: Card, policy: str = "nominal", run_index: int = 0,
     flag = os.environ.get("RUN_DOUBLE_FAIL_FLAG")
     if flag and Path(flag).exists():
         raise RuntimeError("double failure while the flag file exists")
-    if os.environ.get("RUN_DOUBLE_DIE_INDEX") == str(run_index):
+    if os.environ.get("RUN_DOUBLE_DIE_INDEX") == str(run_index) \
+            and os.environ.get("RUN_DOUBLE_DIE_POLICY", policy) == policy:
         os._exit(1)
     seeds = run_seeds(card.seed if seed is None else seed, run_index)
     flown = randomise(card, seeds.randomise)

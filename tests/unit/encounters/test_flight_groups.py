@@ -158,3 +158,19 @@ def test_a_failed_flight_loses_none_of_its_group_and_a_resume_flies_only_it(tmp_
     after = _rows(out)
     assert all(after[k] == v for k, v in before.items())
     assert after == per_flight_rows
+
+
+def test_a_worker_dying_in_a_group_fails_only_the_flight_that_kills_it(tmp_path, monkeypatch):
+    from tests.unit.encounters.run_double import RUN_FUNCTION
+
+    monkeypatch.setenv("RUN_DOUBLE_DIE_INDEX", "1")
+    monkeypatch.setenv("RUN_DOUBLE_DIE_POLICY", "visafe")
+    spec = BatchSpec(cards=("E4",), runs=3)
+    assert [len(g) for g in group_flights(build_tasks(spec))] == [2, 2, 2]
+    s = run_batch(spec, tmp_path, workers=2, run_fn=RUN_FUNCTION, progress=False)
+    with ResultStore.in_dir(tmp_path) as store:
+        recs = {(r.key.run_index, r.key.policy): r for r in store.records()}
+    assert (s.ok, s.errors) == (5, 1) and len(recs) == 6
+    assert recs[1, "visafe"].status == "error" and recs[1, "visafe"].error.startswith("WorkerDied")
+    # its group was rerun flight by flight: the nominal flight it shared a worker with is kept
+    assert all(r.status == "ok" for k, r in recs.items() if k != (1, "visafe"))
