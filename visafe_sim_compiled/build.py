@@ -40,7 +40,7 @@ def missing_tool() -> str | None:
         import mypyc  # noqa: F401
     except ImportError:
         return "mypyc not installed (pip install -e '.[compile]')"
-    cc = (sysconfig.get_config_var("CC") or "cc").split()[0]
+    cc = (os.environ.get("CC") or sysconfig.get_config_var("CC") or "cc").split()[0]
     if shutil.which(cc) is None:
         return f"no C compiler ({cc} not found)"
     include = Path(sysconfig.get_paths()["include"])
@@ -109,7 +109,9 @@ def build(force: bool = False) -> int:
         return 0
     lack = missing_tool()
     if lack is not None:
-        _say(f"not built: {lack}: the pure-Python path runs")
+        valid = vc.check_build(environ={})[0].compiled
+        _say(f"not built: {lack}: " + ("the existing build, still matching its sources, stays in use"
+                                       if valid else "the pure-Python path runs"))
         return 0
     if not force and up_to_date():
         _say(f"up to date ({len(vc.MODULES)} modules, mypyc {mypy_version()}), not rebuilt")

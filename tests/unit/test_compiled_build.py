@@ -164,3 +164,17 @@ def test_version_says_which_build_runs():
 
 def _env() -> dict[str, str]:
     return {**os.environ, "PYTHONPATH": str(ROOT)}
+
+
+@pytest.mark.parametrize("env, says", [
+    ({"CC": "/nonexistent/cc"}, "not built: no C compiler (/nonexistent/cc not found)"),
+    ({vc.PURE_ENV: "1"}, "skipped (VISAFE_PURE_PYTHON=1): the pure-Python path runs"),
+])
+def test_the_build_step_without_a_compiler_or_forced_pure_says_so_and_builds_nothing(env, says):
+    before = vc.MANIFEST.stat().st_mtime_ns if vc.MANIFEST.exists() else None
+    out = subprocess.run([sys.executable, "-m", "visafe_sim_compiled.build"], capture_output=True,
+                         text=True, env={**_env(), **env}, cwd=ROOT, timeout=60)
+    assert out.returncode == 0, out.stderr
+    lines = out.stdout.splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"setup.sh: compiled build: {says}"), lines
+    assert (vc.MANIFEST.stat().st_mtime_ns if vc.MANIFEST.exists() else None) == before
