@@ -10,7 +10,7 @@ separation minimum (mean +- std, m), HROC (mean, m/s), and the deviation the fil
 ownship's path length over the run (mean, m) and its largest lateral offset from the route
 (the line through its start along its initial course; mean over runs, m), and the runs that
 had an infeasible step. The variant of every log is checked against its ``cbf_variant``
-metadata.
+metadata. Several directories for one variant are pooled (a card in two of them counts twice).
 """
 
 from __future__ import annotations
@@ -76,7 +76,11 @@ def _line(label: str, variant: str, rows: list[dict]) -> str:
 
 
 def table(batches: list[tuple[str, Path]]) -> list[str]:
-    data = [(v, collect(v, d)) for v, d in batches]
+    merged: dict[str, dict[str, list[dict]]] = {}  # batches of one variant pool (in order given)
+    for v, d in batches:
+        for card, rows in collect(v, d).items():
+            merged.setdefault(v, {}).setdefault(card, []).extend(rows)
+    data = list(merged.items())
     lines = ["| card / horizon | variant | runs | P(NMAC) [95% CI] | separation min [m] | "
              "HROC [m/s] | path length [m] | max lateral offset [m] | runs with an infeasible "
              "step |", "|---|---|---:|---|---|---:|---:|---:|---:|"]
