@@ -39,6 +39,7 @@ from typing import TextIO
 MODULES = (
     "encounters.core.loop",
     "encounters.core.metrics",
+    "encounters.core.intruder_tape",
     "aircraft.jsbsim_base",
     "aircraft.multirotor",
     "aircraft.multirotor_control",
