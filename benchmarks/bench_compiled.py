@@ -89,7 +89,7 @@ def run(quick: bool) -> list[dict]:
     if not build.compiled:
         return [{"benchmark": "compiled build", "value": "absent", "unit": "",
                  "note": f"{build.reason}: nothing to compare"}]
-    flights_n, slice_runs, repeats = (2, 1, 1) if quick else (3, 1, 3)
+    flights_n, slice_runs, repeats = (2, 1, 1) if quick else (3, 2, 3)
     load = os.getloadavg()[0]
     figs: dict[tuple[str, str], list[dict]] = {}
     for _ in range(repeats):
