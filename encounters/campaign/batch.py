@@ -215,7 +215,10 @@ class BatchSummary:
     def steady_runs_per_s(self) -> float:
         """Rows per second between the first and the last finished flight.
 
-        Worker start-up is excluded; a shared nominal flight fills several rows.
+        Worker start-up is excluded; a shared nominal flight fills several rows. With flight
+        groups the flights land a group at a time, so the first groups' flying time is left
+        out too: on a batch of a few groups per worker this overstates the rate (compare
+        ``runs_per_s``).
         """
         if self.flights < 2 or self.first_to_last_s <= 0:
             return self.runs_per_s
