@@ -132,3 +132,40 @@ def test_drawn_values_carry_three_decimals_and_the_card_is_the_draw(tmp_path, ca
         typed = {v.name: s.draw[v.name] if v.categorical else float(s.draw[v.name]) for v in model.variables}
         assert model.log_density(typed) == s.log_target
         assert model.log_density(typed, proposal=True) == s.log_proposal
+
+
+def test_study_proposal_predicts_from_a_pilot_and_refuses_another_target(tmp_path, capsys, monkeypatch):
+    """A plain Monte Carlo pilot flown with the run_double TEST DOUBLE (nominal separation =
+    nominal miss distance, so its loss of separation is miss < 30 m at any height): the `los`
+    proposal, concentrated on small miss distances, is predicted to save runs on it; the
+    `nmac` proposal, which also concentrates the vertical miss the double ignores, is not; a
+    pilot of another target is refused."""
+    import sys
+
+    from benchmarks import study_proposal
+    from encounters.campaign.batch import BatchSpec, run_batch
+    from tests.unit.encounters.run_double import RUN_FUNCTION
+
+    model = load_model("suas")
+    pilot = tmp_path / "pilot"
+    samples = imp.draw_samples(model, 150, seed=2)
+    paths, _ = imp.write_samples(model, samples, pilot, {"args": {}})
+    run_batch(BatchSpec(cards=tuple(str(x) for x in paths), runs=1, policies=("nominal",), keep_logs=0),
+              pilot / imp.RUNS_DIR, workers=0, run_fn=RUN_FUNCTION, progress=False, echo=lambda t: None)
+
+    def saved(name: str) -> tuple[int, float]:
+        monkeypatch.setattr(sys, "argv", ["x", "suas", "--proposal", name, str(pilot)])
+        study_proposal.main()
+        row = [x for x in capsys.readouterr().out.splitlines() if x.startswith("| nominal | loss_of")][0]
+        return int(row.split("|")[3]), float(row.split("|")[5].strip().rstrip("x"))
+
+    fails, los = saved("los")
+    assert fails >= 3 and los > 5.0
+    assert saved("nmac")[1] < los / 2
+    other = tmp_path / "other.toml"
+    text = \
+        (Path(__file__).resolve().parents[3] / "encounters/campaign/encounter_models/suas.toml").read_text()
+    other.write_text(text.replace("low = 5.0\nhigh = 10.0", "low = 4.0\nhigh = 10.0", 1))
+    monkeypatch.setattr(sys, "argv", ["x", str(other), str(pilot)])
+    with pytest.raises(SystemExit, match="another target"):
+        study_proposal.main()
