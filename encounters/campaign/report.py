@@ -288,11 +288,14 @@ def _csv_link(name: str, text: str) -> str:
 
 def build_html(out_dir: Path, records: Sequence[RunRecord], errors: Sequence[RunRecord],
                tables: Tables, manifest: dict[str, Any] | None, title: str,
-               preamble: Sequence[tuple[str, str]] = (), sections: Sequence[str] = ()) -> str:
+               preamble: Sequence[tuple[str, str]] = (), sections: Sequence[str] = (),
+               scenario_figures: bool = True) -> str:
     """Build the whole report as one HTML string.
 
     ``sections``: HTML fragments placed after the batch summary, before Table II (the weighted
-    estimates of a sample set, the results of a falsification search).
+    estimates of a sample set, the results of a falsification search). ``scenario_figures``
+    False leaves out the per-scenario separation histograms and example trajectories (for
+    batches of one run per drawn card, where they would be hundreds of one-run panels).
     """
     summary_csv, scen_csv = to_csv(tables.summary), to_csv(tables.scenarios)
     body = [f"<h1>{html.escape(title)}</h1>"]
@@ -316,15 +319,17 @@ def build_html(out_dir: Path, records: Sequence[RunRecord], errors: Sequence[Run
              f"{_csv_link('tables_scenarios.csv', scen_csv)}</p>"]
     body += standards_section_html(records)
     if records:
-        body += ["<h2>Separation minimum</h2>",
-                 _img(fig_separation_histograms(records), "separation histograms"),
-                 "<h2>HROC by geometry</h2>", _img(fig_bars(records, "geometry", "hroc"), "hroc"),
+        if scenario_figures:
+            body += ["<h2>Separation minimum</h2>",
+                     _img(fig_separation_histograms(records), "separation histograms")]
+        body += ["<h2>HROC by geometry</h2>", _img(fig_bars(records, "geometry", "hroc"), "hroc"),
                  "<h2>HROC by weather</h2>", _img(fig_bars(records, "weather", "hroc"), "hroc"),
                  "<h2>P(NMAC) by weather</h2>",
                  _img(fig_bars(records, "weather", "p_nmac"), "p_nmac")]
-        examples = _examples(out_dir, records)
-        body += ["<h2>Example trajectories, d(t) and h(t)</h2>"]
-        body += examples or ["<p>No trajectory logs were kept (batch --keep-logs 0).</p>"]
+        if scenario_figures:
+            examples = _examples(out_dir, records)
+            body += ["<h2>Example trajectories, d(t) and h(t)</h2>"]
+            body += examples or ["<p>No trajectory logs were kept (batch --keep-logs 0).</p>"]
     body += ["<h2>Every scenario</h2>", table_html(tables.scenarios)]
     if errors:
         body += ["<h2>Failed runs (retried by batch --resume)</h2>", "<pre>" + "\n".join(

@@ -89,7 +89,7 @@ def _batch_page(stores: Sequence[Path], title: str, sections: Sequence[str]) -> 
             errors += list(store.records("error"))
             manifest = manifest or store.manifest()
     return build_html(stores[0], records, errors, compute_tables(records), manifest, title,
-                      sections=sections)
+                      sections=sections, scenario_figures=False)
 
 
 def write_sample_report(out_dir: Path, samples: Sequence[Any], est: Any, meta: dict[str, Any]) -> Path:
