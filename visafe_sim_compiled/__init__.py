@@ -30,7 +30,7 @@ import json
 import os
 import sys
 import sysconfig
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, MutableMapping
 from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
@@ -61,6 +61,8 @@ MANIFEST = BUILD_DIR / "manifest.json"
 PURE_ENV = "VISAFE_PURE_PYTHON"
 """Environment variable: ``1`` forces pure Python whatever is built."""
 MANIFEST_FORMAT = "visafe-compiled/1"
+WARNED_ENV = "VISAFE_COMPILED_WARNED"
+"""Set once a process has warned of a stale build: its children do not warn again."""
 
 
 def source_path(module: str, root: Path = ROOT) -> Path:
@@ -154,11 +156,15 @@ class CompiledFinder(importlib.abc.MetaPathFinder):
 
 def activate(checked: tuple[BuildStatus, dict[str, Path]], modules: tuple[str, ...] = MODULES,
              meta_path: list[object] | None = None, loaded: Iterable[str] = sys.modules,
-             stderr: TextIO | None = None) -> BuildStatus:
+             stderr: TextIO | None = None,
+             environ: MutableMapping[str, str] = os.environ) -> BuildStatus:
     """Act on :func:`check_build`'s answer: when compiled, put the finder first on ``meta_path``.
 
-    A stale build writes its one warning line to ``stderr``. A compiled module already imported
-    as pure Python (the hook came too late) keeps the whole process pure.
+    A stale build writes its one warning line to ``stderr`` once per process tree: it sets
+    :data:`WARNED_ENV` in ``environ``, which the process's children inherit and which keeps them
+    silent (a batch's workers, the CLI run by a test, whose one-line errors stay one line). A
+    compiled module already imported as pure Python (the hook came too late) keeps the whole
+    process pure.
     """
     status, files = checked
     if files:
@@ -167,9 +173,10 @@ def activate(checked: tuple[BuildStatus, dict[str, Path]], modules: tuple[str, .
             return BuildStatus(False, f"pure Python: {early[0]} was imported before the compiled "
                                       f"build's hook")
         (sys.meta_path if meta_path is None else meta_path).insert(0, CompiledFinder(files))
-    elif status.reason.startswith("pure Python: stale"):
+    elif status.reason.startswith("pure Python: stale") and not environ.get(WARNED_ENV):
         line = f"visafe-sim: warning: {status.reason}; rerun ./setup.sh to rebuild it\n"
         (sys.stderr if stderr is None else stderr).write(line)
+        environ[WARNED_ENV] = "1"
     return status
 
 

@@ -92,7 +92,7 @@ def test_no_build_is_pure_without_a_warning(tmp_path):
     assert (status.compiled, files) == (False, {})
     err = io.StringIO()
     meta: list[object] = []
-    assert vc.activate((status, files), MODS, meta, (), err) == status
+    assert vc.activate((status, files), MODS, meta, (), err, {}) == status
     assert meta == [] and err.getvalue() == ""
 
 
@@ -114,12 +114,17 @@ def test_activate_installs_the_finder_first_or_warns_in_one_line(tmp_path):
     assert meta[0].find_spec("pkg.other") is None and meta[0].find_spec("pkg") is None
 
     vc.source_path("pkg.alpha", root).write_text("X = 2\n")
-    err, meta = io.StringIO(), []
-    status = vc.activate(vc.check_build(MODS, root, {}), MODS, meta, (), err)
+    err, meta, environ = io.StringIO(), [], {}
+    status = vc.activate(vc.check_build(MODS, root, {}), MODS, meta, (), err, environ)
     assert not status.compiled and meta == []
     lines = err.getvalue().splitlines()
     assert len(lines) == 1 and "pkg/alpha.py changed since it was built" in lines[0]
     assert lines[0].startswith("visafe-sim: warning: pure Python: stale compiled build")
+    # once per process tree: a child (inheriting the environment) runs pure without a word
+    assert environ == {vc.WARNED_ENV: "1"}
+    err = io.StringIO()
+    status = vc.activate(vc.check_build(MODS, root, environ), MODS, [], (), err, environ)
+    assert not status.compiled and err.getvalue() == ""
 
 
 def test_a_module_imported_before_the_hook_keeps_the_process_pure(tmp_path):
