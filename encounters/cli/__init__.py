@@ -68,10 +68,23 @@ def version_line() -> str:
     return f"visafe-sim {version} ({visafe_sim_compiled.status().reason})"
 
 
+class _VersionAction(argparse.Action):
+    """``--version``: print :func:`version_line` as one line (argparse's own would wrap it)."""
+
+    def __init__(self, option_strings: Sequence[str], dest: str = argparse.SUPPRESS,
+                 default: str = argparse.SUPPRESS, help: str | None = None) -> None:
+        super().__init__(option_strings, dest=dest, default=default, nargs=0, help=help)
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace,
+                 values: object, option_string: str | None = None) -> None:
+        print(version_line())
+        parser.exit()
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
     parser = _Parser(prog="visafe-sim", description="ViSafe mid-air encounter simulator")
-    parser.add_argument("--version", action="version", version=version_line(),
+    parser.add_argument("--version", action=_VersionAction,
                         help="the version and whether the compiled build is active")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for module in SUBCOMMANDS.values():

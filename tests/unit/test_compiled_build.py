@@ -165,6 +165,7 @@ def test_version_says_which_build_runs():
     out = subprocess.run([sys.executable, "-m", "encounters.cli", "--version"], capture_output=True,
                          text=True, env={**_env(), vc.PURE_ENV: "1"}, cwd=ROOT, check=True)
     assert out.stdout.strip().endswith("(pure Python: VISAFE_PURE_PYTHON=1)"), out.stdout
+    assert len(out.stdout.splitlines()) == 1  # one line, however long
 
 
 def _env() -> dict[str, str]:
