@@ -169,7 +169,9 @@ def test_version_says_which_build_runs():
 
 
 def _env() -> dict[str, str]:
-    return {**os.environ, "PYTHONPATH": str(ROOT)}
+    """This process's environment (less a forced pure path), importing this tree."""
+    env = {k: v for k, v in os.environ.items() if k not in (vc.PURE_ENV, vc.WARNED_ENV)}
+    return {**env, "PYTHONPATH": str(ROOT)}
 
 
 @pytest.mark.parametrize("env, says", [
