@@ -68,7 +68,7 @@ _FIRST = operator.itemgetter(0)
 _ARC_STEP = complex(math.cos(math.pi / ARC_SAMPLES), math.sin(math.pi / ARC_SAMPLES))
 _ARC_STEP_RIGHT = _ARC_STEP.conjugate()
 _N_OVER_PI = ARC_SAMPLES / math.pi
-_NEWTON_STEPS = 6  # at most; it stops once converged
+_NEWTON_STEPS = 12  # at most (bisection steps included); it stops once converged
 _TWO_PI = 2.0 * math.pi
 
 
@@ -270,6 +270,9 @@ def closest_backup(
         lo, hi = max(0.0, tau_s - dt), min(t_end, tau_s + dt)
         kc = v_mps / om_c
         tau_sampled = tau_s
+        # safeguarded: the bracket shrinks with g's sign (closing: the minimum lies later), and
+        # where g is not convex here (dg <= 0, e.g. at the arc's start while the turn has yet
+        # to stop the closing) or Newton leaves the bracket, the step bisects instead
         for _ in range(_NEWTON_STEPS):
             a_ = chi_rad + om_c * tau_s
             sa, ca = math.sin(a_), math.cos(a_)
@@ -277,10 +280,16 @@ def closest_backup(
             pe = r0e + vie * tau_s - kc * (c0 - ca)
             qn, qe = vin - v_mps * ca, vie - v_mps * sa  # p_dot
             g = pn * qn + pe * qe
-            dg = qn * qn + qe * qe + v_mps * om_c * (pn * sa - pe * ca)  # p_dot^2 + p . p_ddot
-            if dg <= 0.0:
+            if g < 0.0:
+                lo = tau_s
+            elif g > 0.0:
+                hi = tau_s
+            else:
                 break
-            nxt = min(max(tau_s - g / dg, lo), hi)
+            dg = qn * qn + qe * qe + v_mps * om_c * (pn * sa - pe * ca)  # p_dot^2 + p . p_ddot
+            nxt = tau_s - g / dg if dg > 0.0 else lo - 1.0
+            if not lo <= nxt <= hi:
+                nxt = 0.5 * (lo + hi)
             if abs(nxt - tau_s) <= 1e-12 * (1.0 + tau_s):  # converged (or held at a bound)
                 tau_s = nxt
                 break

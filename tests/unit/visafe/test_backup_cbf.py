@@ -339,6 +339,10 @@ def test_h_dot_matches_finite_difference_with_a_horizon(p, u1, u2):
     h0, r0, r1, bound, tau, esc = h_at(0.0)
     hp, hm = h_at(EPS), h_at(-EPS)
     assume(hp[5] == esc and hm[5] == esc)
+    # the closest approach may sit at two places of one backup with equal ranges (the horizon
+    # and early on the arc), or at a nearly flat minimum whose place races along tau: there h
+    # has a kink or a sharp bend within the step and a central difference says nothing
+    assume(abs(hp[4] - hm[4]) < 0.01)
     if esc is not None:
         turns = {wrap_turn(esc - s[3] - k * u2 * EPS) >= 0.0 for k in (-1, 0, 1)}
         assume(len(turns) == 1)
