@@ -18,6 +18,8 @@ import sys
 import traceback
 from pathlib import Path
 
+import visafe_sim_compiled
+
 HERE = Path(__file__).resolve().parent
 RESULTS = HERE / "RESULTS.md"
 
@@ -83,7 +85,8 @@ def main(argv: list[str] | None = None) -> int:
     table = format_table(rows)
     stamp = dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
     header = (f"## {stamp}, commit {git_revision()}{' (quick)' if args.quick else ''}\n\n"
-              f"Machine: {machine_line()}\n\nCommand: `python3 -m benchmarks.run "
+              f"Machine: {machine_line()}\n\nBuild: {visafe_sim_compiled.status().reason}\n\n"
+              f"Command: `python3 -m benchmarks.run "
               f"{' '.join(argv if argv is not None else sys.argv[1:])}`\n")
     print(header)
     print(table)

@@ -49,6 +49,7 @@ MODULES = (
     "visafe.control.setpoint",
     "visafe.control.safety_filter",
     "visafe.control.cbf",
+    "visafe.control.backup_cbf",
 )
 """The modules compiled with mypyc, dotted names (adding one is adding its line here)."""
 
