@@ -423,8 +423,10 @@ def run_encounter(
                     u_safe = u_nom
                 control_steps += 1
                 command = converter.convert(u_safe, odo)
-                result: object = ownship.send_setpoint(  # type: ignore[func-returns-value]
-                    VelocitySetpoint(command.v_ned, command.yaw_rate_rad_s), tick)
+                ownship.send_setpoint(VelocitySetpoint(command.v_ned, command.yaw_rate_rad_s), tick)
+                # the embedded ownship says what it clipped; an ArduPilot SITL clips inside the
+                # autopilot and does not say (its runs count 0)
+                result: object = getattr(ownship, "last_command_result", None)
                 clips += bool(getattr(result, "clipped", False))
                 est = estimates[0] if estimates else None
                 own_p, own_v = own.p_ned.tolist(), own.v_ned.tolist()
