@@ -34,7 +34,7 @@ import signal
 import subprocess
 import tempfile
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -117,14 +117,8 @@ class Companion:
                   "height_px": int(image.shape[0]), "width_px": int(image.shape[1]),
                   "dtype": "uint8"}
         reply = self.request(header, "image_tracks", time_s, (image.data,))
-        items = wire.field(reply, "image_tracks", self._where("frame", time_s))
-        if not isinstance(items, list):
-            raise StackError(f"{self._where('frame', time_s)}: image_tracks {items!r}; allowed: "
-                             "an array of image tracks")
-        try:
-            return [wire.image_track_from_json(t) for t in items]
-        except StackError as exc:
-            raise StackError(f"{self._where('frame', time_s)}: {exc}") from None
+        return self._reply_items(reply, "image_tracks", "frame", time_s,
+                                 wire.image_track_from_json, "an array of image tracks")
 
     # -- the tracker role (surrogate and rendered modes) -----------------------------------
     def tracker(self, setup: TrackerSetup) -> Companion:
@@ -139,14 +133,8 @@ class Companion:
                               "odometry": wire.odometry_to_json(odometry),
                               "image_tracks": [wire.image_track_to_json(t) for t in image_tracks]},
                              "estimates", time_s)
-        items = wire.field(reply, "estimates", self._where("tracks", time_s))
-        if not isinstance(items, list):
-            raise StackError(f"{self._where('tracks', time_s)}: estimates {items!r}; allowed: "
-                             "an array of estimates")
-        try:
-            return [wire.estimate_from_json(e) for e in items]
-        except StackError as exc:
-            raise StackError(f"{self._where('tracks', time_s)}: {exc}") from None
+        return self._reply_items(reply, "estimates", "tracks", time_s, wire.estimate_from_json,
+                                 "an array of estimates")
 
     # -- the avoidance role ----------------------------------------------------------------
     def start(self, avoidance: AvoidanceSetup) -> None:
@@ -182,6 +170,23 @@ class Companion:
         """Nothing to forget here (one process per run)."""
 
     # -- transport -------------------------------------------------------------------------
+    def _reply_items(self, reply: dict[str, Any], key: str, kind: str, time_s: float,
+                     parse: Callable[[Any], Any], allowed: str) -> list[Any]:
+        """The array ``key`` of a ``kind`` request's reply, each item parsed by ``parse``.
+
+        Raises:
+            StackError: ``key`` missing or not an array (``allowed`` says what is), or an item
+                that ``parse`` refuses; the message names the request and its time.
+        """
+        where = self._where(kind, time_s)
+        items = wire.field(reply, key, where)
+        if not isinstance(items, list):
+            raise StackError(f"{where}: {key} {items!r}; allowed: {allowed}")
+        try:
+            return [parse(item) for item in items]
+        except StackError as exc:
+            raise StackError(f"{where}: {exc}") from None
+
     def _where(self, kind: str, time_s: float) -> str:
         return f"companion {self.command!r}: answer to {kind!r} at t = {time_s:.3f} s"
 
