@@ -287,8 +287,9 @@ def closest_backup(
             else:
                 break
             dg = qn * qn + qe * qe + v_mps * om_c * (pn * sa - pe * ca)  # p_dot^2 + p . p_ddot
-            nxt = tau_s - g / dg if dg > 0.0 else lo - 1.0
-            if not lo <= nxt <= hi:
+            newton = dg > 0.0
+            nxt = tau_s - g / dg if newton else tau_s
+            if not (newton and lo <= nxt <= hi):
                 nxt = 0.5 * (lo + hi)
             if abs(nxt - tau_s) <= 1e-12 * (1.0 + tau_s):  # converged (or held at a bound)
                 tau_s = nxt
