@@ -116,11 +116,17 @@ class Truth:
 def test_h_dot_matches_finite_difference(s, u1, u2):
     truth = Truth(s, (u1, u2))
     h0, r0, r1, bound, tau, esc = truth.h(0.0)
-    hp, hm = truth.h(EPS), truth.h(-EPS)
+    step = EPS
+    hp, hm = truth.h(step), truth.h(-step)
+    if abs(hp[4] - hm[4]) > 0.01:
+        # the minimiser races along tau (e.g. tau* ~ 0.08 s moving 20 s per s): h bends sharply
+        # and a 1 ms central difference is off by ~1 %; a finer step resolves it
+        step = EPS / 100.0
+        hp, hm = truth.h(step), truth.h(-step)
     # h = max of pieces: differentiable where the active backup (and its phase) stays the same
     assume(hp[5] == esc and hm[5] == esc)
     if esc is not None:  # and turns the same way (a half turn is a tie of left and right)
-        turns = {wrap_turn(esc - s[3] - k * u2 * EPS) >= 0.0 for k in (-1, 0, 1)}
+        turns = {wrap_turn(esc - s[3] - k * u2 * step) >= 0.0 for k in (-1, 0, 1)}
         assume(len(turns) == 1)
     t1 = 0.0 if esc is None else abs(wrap_turn(esc - s[3])) / LIMITS.chi_dot_limit(s[2])
     assume(abs(tau - t1) > 0.05 and tau > 0.05)  # no phase switch of tau* within the step
@@ -128,7 +134,7 @@ def test_h_dot_matches_finite_difference(s, u1, u2):
     # tau* -> infinity, where the minimiser is ill-conditioned (a known limitation, BARRIERS.md)
     assume(tau < 600.0)
     assume(not 3.5 < s[2] < 3.65)  # Omega(v)'s kink (a_lat / v = chi_dot_max) is not in the step
-    h_dot_fd = (hp[0] - hm[0]) / (2 * EPS)
+    h_dot_fd = (hp[0] - hm[0]) / (2 * step)
     # h = -H: h_dot = -(L_f H + L_g H u) = -(row . u) - (lam h - bound)
     h_dot = -(r0 * u1 + r1 * u2) - (LAM * h0 - bound)
     # central differences: O(EPS^2) truncation, relative to the size of h_dot (up to ~1e3 when
