@@ -67,7 +67,7 @@ import threading
 import time
 import traceback
 from collections import deque
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
@@ -265,9 +265,45 @@ def group_of(card_id: str) -> tuple[str, bool]:
 
 
 def card_fingerprint(card: Card) -> str:
-    """SHA-256 (16 hex digits) of the card's contents (not of where it came from)."""
+    """SHA-256 (16 hex digits) of the card's contents (not of where it came from).
+
+    Hashes :func:`_canonical_text`: only the fields whose values differ from their defaults, so
+    a later version that adds a card key with a default (one that flies as before) keeps the
+    fingerprints of older batches, and ``--resume`` still takes them.
+    """
+    text = _canonical_text(dataclasses.replace(card, source=""))
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def legacy_card_fingerprint(card: Card) -> str:
+    """The fingerprint of batches begun before :func:`card_fingerprint` left out defaults."""
     text = repr(dataclasses.replace(card, source=""))
     return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _canonical_text(value: Any) -> str:
+    """repr-like text of a card's value: a dataclass by its non-default fields, by name."""
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        parts = []
+        for f in dataclasses.fields(value):
+            v = getattr(value, f.name)
+            if f.default is not dataclasses.MISSING:
+                default: Any = f.default
+            elif f.default_factory is not dataclasses.MISSING:
+                default = f.default_factory()
+            else:
+                default = dataclasses.MISSING
+            # equal type and repr: -0.0 is not 0.0, 1 is not 1.0, NaN is NaN
+            if default is not dataclasses.MISSING and type(v) is type(default) \
+                    and repr(v) == repr(default):
+                continue
+            parts.append(f"{f.name}={_canonical_text(v)}")
+        return f"{type(value).__name__}({', '.join(parts)})"
+    if isinstance(value, tuple | list):
+        return "(" + ", ".join(_canonical_text(v) for v in value) + ",)"
+    if isinstance(value, dict):
+        return "{" + ", ".join(f"{k!r}: {_canonical_text(value[k])}" for k in sorted(value)) + "}"
+    return repr(value)
 
 
 def parse_weathers(text: str | None) -> tuple[str, ...]:
@@ -389,19 +425,31 @@ def spec_from_manifest(manifest: dict[str, Any]) -> BatchSpec:
     return BatchSpec(**s)
 
 
-def check_resume(stored: dict[str, Any], new: dict[str, Any], out_dir: Path) -> None:
-    """Check that a resume flies the same batch (only ``runs`` may change); name a change."""
+def check_resume(stored: dict[str, Any], new: dict[str, Any], out_dir: Path,
+                 legacy_cards: Mapping[str, str] | None = None) -> None:
+    """Check that a resume flies the same batch (only ``runs`` may change); name a change.
+
+    A spec key the stored batch lacks (added by a later version) counts as unchanged while the
+    new value is that key's default; a card counts as unchanged when its fingerprint, or for a
+    batch begun by an older version its ``legacy_cards`` fingerprint, is the stored one.
+    """
     old_spec, new_spec = dict(stored["spec"]), dict(new["spec"])
     old_spec.pop("runs", None)
     new_spec.pop("runs", None)
+    defaults = {f.name: f.default for f in dataclasses.fields(BatchSpec)
+                if f.default is not dataclasses.MISSING}
+    for k in set(new_spec) - set(old_spec):
+        if k in defaults and new_spec[k] == defaults[k]:
+            old_spec[k] = new_spec[k]
     differ = sorted(k for k in set(old_spec) | set(new_spec) if old_spec.get(k) != new_spec.get(k))
     if differ:
         k = differ[0]
         raise StoreError(f"--resume {out_dir}: the batch there was started with {k} = "
                          f"{old_spec.get(k)!r}, not {new_spec.get(k)!r}; repeat the original "
                          "arguments (or give none but --out) or use another --out")
+    legacy = legacy_cards or {}
     changed = sorted(k for k, v in new["cards"].items()
-                     if k in stored["cards"] and stored["cards"][k] != v)
+                     if k in stored["cards"] and stored["cards"][k] not in (v, legacy.get(k)))
     if changed:
         raise StoreError(f"--resume {out_dir}: card {changed[0]} has changed since the batch "
                          "began; its finished runs would not match; use another --out")
@@ -791,10 +839,11 @@ def run_batch(spec: BatchSpec, out_dir: Path, *, workers: int = 2, engine: str =
     if not tasks:
         raise VisafeSimError("the batch has no runs")
     manifest = manifest_of(spec, tasks)
+    legacy = {f"{t.key.scenario}/{t.key.weather}": legacy_card_fingerprint(t.card) for t in tasks}
     if resume and ResultStore.exists_in(out_dir):
         stored = _stored_manifest(out_dir)
         if stored is not None:  # refuse another batch before taking its lock
-            check_resume(stored, manifest, out_dir)
+            check_resume(stored, manifest, out_dir, legacy)
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -803,7 +852,7 @@ def run_batch(spec: BatchSpec, out_dir: Path, *, workers: int = 2, engine: str =
     with BatchLock(out_dir), ResultStore.in_dir(out_dir) as store:
         stored = store.manifest()
         if stored is not None:
-            check_resume(stored, manifest, out_dir)
+            check_resume(stored, manifest, out_dir, legacy)
             manifest["cards"] = {**stored["cards"], **manifest["cards"]}
         store.set_manifest(manifest)
         done = store.finished_keys()

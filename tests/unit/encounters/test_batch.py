@@ -149,6 +149,51 @@ def test_resume_refuses_a_card_file_that_changed(tmp_path):
                   progress=False)
 
 
+
+def test_fingerprint_ignores_a_key_added_later_with_its_default():
+    @dataclasses.dataclass(frozen=True)
+    class Leg:  # a card part as an older version had it
+        speed_mps: float = 10.0
+        side: str = "left"
+
+    older = Leg(speed_mps=12.0)
+
+    @dataclasses.dataclass(frozen=True)
+    class Leg:  # noqa: F811  the same part after a version added a key with a default
+        speed_mps: float = 10.0
+        side: str = "left"
+        margin_m: float = 0.0
+
+    assert batch._canonical_text(older) == batch._canonical_text(Leg(speed_mps=12.0))
+    assert batch._canonical_text(older) != batch._canonical_text(Leg(speed_mps=12.0, margin_m=3.0))
+    # a value equal to the default but of another type or sign is not the default
+    assert batch._canonical_text(Leg(speed_mps=-0.0)) != batch._canonical_text(Leg(speed_mps=0.0))
+    card = load_card("E1-above")
+    assert batch.card_fingerprint(card) != batch.card_fingerprint(
+        dataclasses.replace(card, seed=card.seed + 1))
+
+
+def test_resume_takes_a_batch_begun_with_older_fingerprints_and_spec(tmp_path):
+    spec = BatchSpec(cards=("E4",), runs=2)
+    run_batch(spec, tmp_path, workers=0, run_fn=RUN_FUNCTION, progress=False)
+    with ResultStore.in_dir(tmp_path) as store:  # as an older version wrote it
+        manifest = store.manifest()
+        manifest["cards"] = {k: batch.legacy_card_fingerprint(load_card("E4"))
+                             for k in manifest["cards"]}
+        del manifest["spec"]["keep_logs"]
+        store.set_manifest(manifest)
+    more = run_batch(BatchSpec(cards=("E4",), runs=3), tmp_path, workers=0, run_fn=RUN_FUNCTION,
+                     resume=True, progress=False)
+    assert (more.already_done, more.ran) == (4, 2)
+    # a key the older batch lacked, now given another value than its default, is a change
+    with ResultStore.in_dir(tmp_path) as store:
+        manifest = store.manifest()
+        del manifest["spec"]["keep_logs"]
+        store.set_manifest(manifest)
+    with pytest.raises(StoreError, match="keep_logs"):
+        run_batch(BatchSpec(cards=("E4",), runs=3, keep_logs=0), tmp_path, workers=0,
+                  run_fn=RUN_FUNCTION, resume=True, progress=False)
+
 def test_crashed_runs_are_recorded_and_retried_on_resume(tmp_path, monkeypatch):
     flag = tmp_path / "fail"
     flag.write_text("x")
