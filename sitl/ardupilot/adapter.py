@@ -507,6 +507,16 @@ class DroneKitAdapter:
             raise OwnshipFault(OwnshipFaultKind.STALE_STATE,
                                f"autopilot refused message interval for {msg_id} ({result})")
 
+    def stop_data_streams(self) -> None:
+        """REQUEST_DATA_STREAM (all streams, stop): no more classic streams (SYS_STATUS, ...).
+
+        Fire and forget (no ack); ArduCopter does not save stream rates it is sent. It resets
+        every stream message's interval, LOCAL_POSITION_NED's and ATTITUDE's too: set those
+        again afterwards (:meth:`set_message_interval`, acked: by then this was handled too).
+        """
+        self._send(self._mav().request_data_stream_encode(
+            self._target_system, self._target_component, mavlink.MAV_DATA_STREAM_ALL, 0, 0))
+
     def request_message(self, msg_id: int) -> None:
         """MAV_CMD_REQUEST_MESSAGE (fire and forget: the reply is the message itself)."""
         msg = self._mav().command_long_encode(self._target_system, self._target_component,

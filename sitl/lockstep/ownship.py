@@ -147,6 +147,11 @@ class LockstepOwnshipConfig:
         stream_hz: LOCAL_POSITION_NED / ATTITUDE rate during the set-up, Hz (>= 24).
         encounter_stream_hz: the same rates once lockstep starts (odometry is the truth, so
             telemetry is only for monitoring; a low rate saves CPU), Hz; 0 leaves them.
+        classic_streams: keep ArduCopter's classic streams (SYS_STATUS, GPS_RAW_INT, RC and
+            servo channels, VFR_HUD, ... at the 4 Hz the adapter asked for) once lockstep
+            starts. Off: they are stopped before (nothing in lockstep reads them: ~100 of the
+            ~120 messages per second of autopilot time, each parsed by DroneKit's thread in
+            this process while the physics waits for the GIL).
         runup_s: run-up time at the encounter speed before the start point, s.
         settle_s: lockstep hold at the run-up point before the run-up, s.
         turbulence_seed: JSBSim turbulence seed of the X6.
@@ -171,6 +176,7 @@ class LockstepOwnshipConfig:
     isolation: str = "auto"
     stream_hz: float = 50.0
     encounter_stream_hz: float = 10.0
+    classic_streams: bool = False
     runup_s: float = 10.0
     settle_s: float = 8.0
     turbulence_seed: int = 0
@@ -355,13 +361,23 @@ class ArduPilotLockstepOwnship(SitlOwnshipBase):
         return f" (autopilot said: {' | '.join(texts)})" if texts else ""
 
     def _set_encounter_streams(self) -> None:
-        """Lower LOCAL_POSITION_NED / ATTITUDE to encounter_stream_hz (needs SITL running)."""
-        if self.config.encounter_stream_hz > 0 and self.adapter is not None:
-            from pymavlink.dialects.v20 import ardupilotmega as mavlink
+        """The lockstep telemetry (needs SITL running; sent in the free run, before lockstep).
 
-            for msg_id in (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
-                           mavlink.MAVLINK_MSG_ID_ATTITUDE):
-                self.adapter.set_message_interval(msg_id, self.config.encounter_stream_hz)
+        The classic streams stopped (unless ``classic_streams``), then LOCAL_POSITION_NED /
+        ATTITUDE at encounter_stream_hz (or, if 0, at stream_hz again: stopping the streams
+        reset them). The flight does not depend on what SITL sends: only this process's and
+        SITL's CPU per frame does.
+        """
+        cfg = self.config
+        if self.adapter is None or (cfg.encounter_stream_hz <= 0 and cfg.classic_streams):
+            return
+        from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+        if not cfg.classic_streams:
+            self.adapter.stop_data_streams()
+        rate_hz = cfg.encounter_stream_hz if cfg.encounter_stream_hz > 0 else cfg.stream_hz
+        for msg_id in (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavlink.MAVLINK_MSG_ID_ATTITUDE):
+            self.adapter.set_message_interval(msg_id, rate_hz)
 
     def _on_ack(self, _vehicle: object, _name: str, msg: object) -> None:
         self._acks.append((int(msg.command), int(msg.result)))  # type: ignore[attr-defined]
