@@ -42,8 +42,36 @@ Derived variables (:data:`DERIVED`) write several card keys:
 - ``vertical_miss_m``: intruder height minus ownship height at CPA, m (positive = above the
   horizon): ``intruder.horizon`` and ``intruder.vertical_offset_m``.
 
-What cards cannot carry is not modelled: vertical rates and turns (cards fly constant
-velocities at constant heights), so a model's vertical miss distance is its height offset.
+- ``vertical_rate_mps``: the intruder's vertical rate, m/s, *climb positive* (up; NED's
+  down-velocity is its negative), held through its CPA point: the intruder starts at the CPA
+  height minus rate x time to CPA (``intruder.horizon`` and ``intruder.vertical_offset_m`` of
+  the card are then the *start* offset) and a ``climb`` segment at ``at_s = 0`` moves its
+  altitude command at |rate| to the height it reaches at the run's end (CPA height + rate x
+  ``thresholds.run_after_cpa_s``), so the commanded path is one straight line through the CPA
+  point. A rate of 0 writes no segment. Needs ``ownship.altitude_m``, ``vertical_miss_m`` and
+  ``intruder.time_to_cpa_s`` drawn before it, and ``floor_m`` (and optionally ``ceiling_m``):
+  heights above the site the whole path stays within. **The rule** (exact, so weights stay
+  exact): the rate's distribution (and each proposal part) is its marginal *truncated* to the
+  rates that keep the path in [floor, ceiling] given the drawn CPA height H = own altitude +
+  vertical miss, time to CPA T and time after CPA t_a: max((H - ceiling) / T, -(H - floor) /
+  t_a) <= rate <= min((H - floor) / T, (ceiling - H) / t_a). A truncated normal or uniform is
+  again one (on the narrower support), so its density, normalised by the CDF, enters target
+  and proposal alike. The file is refused if any draw could leave an empty truncation (every H
+  must lie strictly inside (floor, ceiling)), if the rates exceed a drawn platform's climb or
+  descent limit (:data:`aircraft.manoeuvres.LIMITS`) or if the floor is below its lowest
+  altitude. The airframe follows the commanded line with its altitude loop's lag, so its CPA
+  height differs from the drawn one by about rate x that lag (tested).
+- ``manoeuvre`` (categorical: ``none``, ``turn``, ``blunder``) with ``manoeuvre_start_s``
+  (s before the nominal CPA the segment fires, a time trigger ``at_s = T - start``, so both
+  policies meet the same intruder), ``manoeuvre_heading_change_deg`` (turn: the new course
+  minus the nominal one, positive = to the right) and ``manoeuvre_turn_rate_deg_s`` (turn and
+  blunder): written as one ``[[intruder.manoeuvre]]`` segment. The parameters are drawn for
+  every category and used only by the ones that need them (``none`` uses none, ``blunder`` no
+  heading change): an unused parameter's factor is the same in target and proposal, so it
+  leaves the weights unchanged, and a search may move it to no effect (its failure-vs-target
+  distance then stays near 0). The start must lie inside every time to CPA and the turn rate
+  inside every drawn platform's limit at its top speed, else the file is refused.
+
 Time of day is carried by the weather presets (``clear_morning``, ``clear_noon``, ``low_sun``,
 ``dusk`` differ in sun elevation), so it is part of the weather variable.
 
@@ -70,7 +98,14 @@ from encounters.core.cards import CARD_ID_PATTERN, Card, card_from_mapping, merg
 from encounters.core.errors import CardError
 
 KINDS = ("uniform", "normal", "categorical")
-DERIVED = ("approach_angle_deg", "vertical_miss_m")
+MANOEUVRES = ("none", "turn", "blunder")
+"""Categories of the ``manoeuvre`` variable."""
+MANOEUVRE_PARAMETERS = ("manoeuvre_start_s", "manoeuvre_heading_change_deg",
+                        "manoeuvre_turn_rate_deg_s")
+DERIVED = ("approach_angle_deg", "vertical_miss_m", "vertical_rate_mps", "manoeuvre",
+           *MANOEUVRE_PARAMETERS)
+RATE_NEEDS = ("ownship.altitude_m", "vertical_miss_m", "intruder.time_to_cpa_s")
+"""The variables the vertical rate's truncation depends on (drawn before it)."""
 OVERTAKE_BELOW_DEG = 10.0
 """Approach angles below this are overtakes (the card's crossing range starts here), deg."""
 HEAD_ON_ABOVE_DEG = 170.0
@@ -117,6 +152,17 @@ class Marginal:
         z = (x - self.mean) / self.std
         return -0.5 * z * z - math.log(self.std * math.sqrt(2.0 * math.pi) * self._normal_mass())
 
+    def truncated(self, low: float, high: float) -> Marginal:
+        """The continuous distribution conditioned on [low, high] (the same kind, narrower support).
+
+        A uniform or a normal truncated to [max(self.low, low), min(self.high, high)]: its
+        density is renormalised by its own mass there, exactly.
+        """
+        lo, hi = max(self.low, low), min(self.high, high)
+        if not lo < hi:
+            raise ValueError(f"empty truncation [{lo:g}, {hi:g}]")
+        return dataclasses.replace(self, low=lo, high=hi)
+
     def draw(self, rng: np.random.Generator) -> float | str:
         """One draw (a truncated normal by inverting its CDF, so one uniform per draw)."""
         if self.kind == "categorical":
@@ -149,16 +195,45 @@ class Variable:
     proposals: tuple[tuple[str, Marginal], ...]
     reason: str = ""
     mix: float = 0.0  # weight of the concentrated part in the proposal mixture, [0, 1)
+    # vertical_rate_mps only: the path's floor and ceiling above the site, m, and the time
+    # the run goes on after the nominal CPA, s (the card's thresholds.run_after_cpa_s)
+    floor_m: float = -math.inf
+    ceiling_m: float = math.inf
+    after_cpa_s: float = 0.0
 
     @property
     def categorical(self) -> bool:
         """True for a categorical variable (its value is a string)."""
         return self.marginals[0][1].kind == "categorical"
 
+    def bounds(self, draw: Mapping[str, float | str]) -> tuple[float, float]:
+        """(low, high) of the values the draw's earlier values allow; (-inf, inf) but for the rate.
+
+        For ``vertical_rate_mps`` (m/s, climb positive) the rates whose straight path through
+        the CPA point stays within [floor_m, ceiling_m] from the start (T before CPA) to the
+        run's end (``after_cpa_s`` after it): see the module docstring.
+        """
+        if self.name != "vertical_rate_mps":
+            return -math.inf, math.inf
+        h_cpa = float(draw["ownship.altitude_m"]) + float(draw["vertical_miss_m"])
+        t_cpa = float(draw["intruder.time_to_cpa_s"])
+        lo = (h_cpa - self.ceiling_m) / t_cpa
+        hi = (h_cpa - self.floor_m) / t_cpa
+        if self.after_cpa_s > 0.0:
+            lo = max(lo, -(h_cpa - self.floor_m) / self.after_cpa_s)
+            hi = min(hi, (self.ceiling_m - h_cpa) / self.after_cpa_s)
+        return lo, hi
+
     def marginal(self, draw: Mapping[str, float | str], proposal: bool = False) -> Marginal:
-        """The distribution (or the proposal's concentrated part) given the values drawn before it."""
+        """The distribution (or the proposal's concentrated part) given the values drawn before it.
+
+        Truncated to :meth:`bounds` (the vertical rate's path rule).
+        """
         table = dict(self.proposals if proposal else self.marginals)
-        return table[str(draw[self.given])] if self.given else table[""]
+        m = table[str(draw[self.given])] if self.given else table[""]
+        if self.name == "vertical_rate_mps":
+            m = m.truncated(*self.bounds(draw))
+        return m
 
     def draw_value(self, draw: Mapping[str, float | str], rng: np.random.Generator,
                    proposal: bool = False) -> float | str:
@@ -256,14 +331,22 @@ class EncounterModel:
     def rounded(self, draw: Mapping[str, float | str]) -> dict[str, float | str]:
         """The draw with every continuous value rounded to :data:`DRAW_DECIMALS` decimals.
 
-        Kept inside its support; as cards carry it: 49.495 m/s, not 49.49453701229383.
+        Kept inside its support; as cards carry it: 49.495 m/s, not 49.49453701229383. The
+        vertical rate is rounded towards 0 (its truncation, from the rounded values before it,
+        always holds 0, so it stays inside without touching a bound).
         """
         out = dict(draw)
         for v in self.variables:
             if v.categorical or v.name in dict(self.fixed):
                 continue
             m = v.marginal(out)
-            out[v.name] = min(max(round(float(out[v.name]), DRAW_DECIMALS), m.low), m.high)
+            x = float(out[v.name])
+            if v.name == "vertical_rate_mps":
+                scale = 10.0 ** DRAW_DECIMALS
+                r = math.trunc(x * scale) / scale
+                out[v.name] = r if m.low <= r <= m.high else min(max(x, m.low), m.high)
+                continue
+            out[v.name] = min(max(round(x, DRAW_DECIMALS), m.low), m.high)
         return out
 
     def log_density(self, draw: Mapping[str, float | str], proposal: bool = False) -> float:
@@ -288,7 +371,42 @@ class EncounterModel:
             for key, card_value in card_values(name, value).items():
                 section, field_name = key.split(".")
                 data.setdefault(section, {})[field_name] = card_value
+        schedule = []
+        if "vertical_rate_mps" in draw:
+            climb = self._vertical_path(draw, data)
+            if climb:
+                schedule.append(climb)
+        turn = _manoeuvre_segment(draw, data)
+        if turn:
+            schedule.append(turn)
+        if schedule:
+            data.setdefault("intruder", {})["manoeuvre"] = schedule
         return data
+
+    def _vertical_path(self, draw: Mapping[str, float | str], data: dict[str, Any]) -> dict[str, Any]:
+        """Write the start offset of the vertical rate's path into ``data``; its climb segment.
+
+        Start height = CPA height - rate x T, its offset from the ownship to 1e-6 m, kept at or
+        above the floor (a rounding below it is taken up so that the card's own check of the
+        start never fails);
+        the climb goes on to the height at the run's end. {} for a rate of 0.
+        """
+        v = self.variable("vertical_rate_mps")
+        rate = float(draw["vertical_rate_mps"])
+        own = float(draw["ownship.altitude_m"])
+        h_cpa = own + float(draw["vertical_miss_m"])
+        t_cpa = float(draw["intruder.time_to_cpa_s"])
+        start = min(max(h_cpa - rate * t_cpa, v.floor_m), v.ceiling_m)
+        offset = round(start - own, 6)
+        while own + offset < v.floor_m:  # the card's start height: own + offset, as a float
+            offset = math.nextafter(offset, math.inf)
+        intruder = data.setdefault("intruder", {})
+        intruder["horizon"] = "above" if offset >= 0.0 else "below"
+        intruder["vertical_offset_m"] = abs(offset)
+        if rate == 0.0:
+            return {}
+        end = min(max(h_cpa + rate * v.after_cpa_s, v.floor_m), v.ceiling_m)
+        return {"kind": "climb", "at_s": 0.0, "altitude_m": end, "climb_rate_mps": abs(rate)}
 
 
 def card_values(name: str, value: float | str) -> dict[str, Any]:
@@ -304,7 +422,33 @@ def card_values(name: str, value: float | str) -> dict[str, Any]:
         dz = float(value)
         return {"intruder.horizon": "above" if dz >= 0.0 else "below",
                 "intruder.vertical_offset_m": abs(dz)}
+    if name == "vertical_rate_mps" or name == "manoeuvre" or name in MANOEUVRE_PARAMETERS:
+        return {}  # written with the others by EncounterModel.card_mapping
     return {name: value}
+
+
+def _manoeuvre_segment(draw: Mapping[str, float | str], data: Mapping[str, Any]) -> dict[str, Any]:
+    """The ``[[intruder.manoeuvre]]`` segment of a drawn ``manoeuvre`` ({} for none or no such variable).
+
+    Fired by time, ``manoeuvre_start_s`` before the nominal CPA; a turn's new course is the
+    intruder's nominal course (from the card's geometry) plus the heading change (deg, right
+    positive), wrapped onto (-180, 180].
+    """
+    kind = str(draw.get("manoeuvre", "none"))
+    if kind == "none":
+        return {}
+    intruder = data.get("intruder", {})
+    at_s = max(float(intruder.get("time_to_cpa_s", 30.0)) - float(draw["manoeuvre_start_s"]), 0.0)
+    segment: dict[str, Any] = {"kind": kind, "at_s": round(at_s, DRAW_DECIMALS),
+                               "rate_deg_s": float(draw["manoeuvre_turn_rate_deg_s"])}
+    if kind == "turn":
+        own_course = float(data.get("ownship", {}).get("course_deg", 0.0))
+        geometry = intruder.get("geometry", "head-on")
+        relative = {"head-on": 180.0, "overtake": 0.0}.get(
+            geometry, float(intruder.get("crossing_angle_deg", 90.0)))
+        course = own_course + relative + float(draw["manoeuvre_heading_change_deg"])
+        segment["heading_deg"] = round(180.0 - (180.0 - course) % 360.0, DRAW_DECIMALS)
+    return segment
 
 
 def _keys_written(name: str) -> tuple[str, ...]:
@@ -312,6 +456,10 @@ def _keys_written(name: str) -> tuple[str, ...]:
         return ("intruder.geometry", "intruder.crossing_angle_deg")
     if name == "vertical_miss_m":
         return ("intruder.horizon", "intruder.vertical_offset_m")
+    if name == "vertical_rate_mps":
+        return ("intruder.manoeuvre[climb]",)
+    if name == "manoeuvre" or name in MANOEUVRE_PARAMETERS:
+        return (f"intruder.manoeuvre[{name}]",)
     return (name,)
 
 
@@ -430,6 +578,8 @@ def _variable(src: str, index: int, raw: Any, seen: dict[str, Variable]) -> Vari
     if not isinstance(raw, Mapping):
         raise CardError(src, key, "expected a table")
     allowed = {"name", "kind", "given", "by", "reason", "proposal"} | set().union(*_KEYS.values())
+    if isinstance(raw.get("name"), str) and raw["name"] == "vertical_rate_mps":
+        allowed |= {"floor_m", "ceiling_m"}
     extra = sorted(set(raw) - allowed)
     if extra:
         raise CardError(src, f"{key}.{extra[0]}", "unknown key; allowed: " + ", ".join(sorted(allowed)))
@@ -442,7 +592,14 @@ def _variable(src: str, index: int, raw: Any, seen: dict[str, Variable]) -> Vari
     kind = raw.get("kind", "")
     if kind not in KINDS:
         raise CardError(src, f"{key}.kind", f"{kind!r} is not allowed; allowed: {', '.join(KINDS)}")
-    if name in DERIVED and kind == "categorical":
+    if name == "manoeuvre":
+        values = raw.get("values")
+        if kind != "categorical":
+            raise CardError(src, f"{key}.kind", "manoeuvre is a category; allowed: categorical")
+        if isinstance(values, list) and not set(values) <= set(MANOEUVRES):
+            raise CardError(src, f"{key}.values", f"{sorted(set(values) - set(MANOEUVRES))[0]!r} "
+                                                  f"is not a manoeuvre; allowed: {', '.join(MANOEUVRES)}")
+    elif name in DERIVED and kind == "categorical":
         raise CardError(src, f"{key}.kind", f"{name} is a number; allowed: uniform, normal")
     given = raw.get("given", "")
     body = {k: v for k, v in raw.items() if k in _KEYS[kind]}
@@ -467,7 +624,140 @@ def _variable(src: str, index: int, raw: Any, seen: dict[str, Variable]) -> Vari
     reason = raw.get("reason", "")
     if not isinstance(reason, str) or not reason.strip():
         raise CardError(src, f"{key}.reason", "missing; say where the numbers come from")
-    return Variable(name, given, marginals, proposals, reason, mix)
+    if name != "vertical_rate_mps":
+        return Variable(name, given, marginals, proposals, reason, mix)
+    missing = [n for n in RATE_NEEDS if n not in seen]
+    if missing:
+        raise CardError(src, f"{key}.name", "the vertical rate's path is drawn from "
+                                            f"{', '.join(RATE_NEEDS)}: draw {missing[0]} before it")
+    if "floor_m" not in raw:
+        raise CardError(src, f"{key}.floor_m", "missing; the lowest height above the site the "
+                                               "intruder's path may reach, m")
+    floor = _number(src, key, raw, "floor_m")
+    ceiling = _number(src, key, raw, "ceiling_m") if "ceiling_m" in raw else math.inf
+    if not floor < ceiling:
+        raise CardError(src, f"{key}.ceiling_m", f"{ceiling:g} must be above floor_m {floor:g}")
+    return Variable(name, given, marginals, proposals, reason, mix, floor, ceiling)
+
+
+def _support(v: Variable, draw: Mapping[str, float | str] | None = None) -> tuple[float, float]:
+    """(lowest low, highest high) of a continuous variable over its categories (fixed: the value)."""
+    if draw is not None and v.name in draw:
+        x = float(draw[v.name])
+        return x, x
+    parts = [m for _, m in v.marginals]
+    return min(m.low for m in parts), max(m.high for m in parts)
+
+
+def _platforms(model: EncounterModel) -> tuple[str, ...]:
+    """The intruder platforms the model can draw (the variable's values or the card's one)."""
+    fixed = dict(model.fixed)
+    if "intruder.platform" in fixed:
+        return (str(fixed["intruder.platform"]),)
+    for v in model.variables:
+        if v.name == "intruder.platform":
+            m = v.marginals[0][1]
+            return tuple(c for c, w in zip(m.values, m.weights, strict=True) if w > 0)
+    return (str(model.card.get("intruder", {}).get("platform", "multirotor")),)
+
+
+def check_path_rules(model: EncounterModel) -> EncounterModel:
+    """Check the vertical rate's and the manoeuvre's rules over the model's whole support.
+
+    Returns the model with the rate's ``after_cpa_s`` taken from its card. Refused with one
+    :class:`CardError` naming the file and key: a rate beyond a drawn platform's climb or
+    descent limit, a floor below its lowest altitude, a CPA height not strictly inside
+    (floor, ceiling) (the truncation could leave nothing), a truncation whose always-allowed
+    part has no mass, a start offset beyond the card's 200 m, a manoeuvre start outside the
+    times to CPA or a turn rate beyond a platform's limit.
+    """
+    from aircraft.manoeuvres import LIMITS
+
+    src = model.source
+    names = {v.name: v for v in model.variables}
+    fixed = dict(model.fixed)
+    platforms = [p for p in _platforms(model) if p in LIMITS]
+    index = {v.name: i for i, v in enumerate(model.variables)}
+    if "vertical_rate_mps" in names:
+        v = names["vertical_rate_mps"]
+        key = f"variable[{index[v.name]}]"
+        after = float(model.card.get("thresholds", {}).get("run_after_cpa_s", 10.0))
+        v = dataclasses.replace(v, after_cpa_s=after)
+        own_lo, own_hi = _support(names["ownship.altitude_m"], fixed)
+        dz_lo, dz_hi = _support(names["vertical_miss_m"], fixed)
+        t_lo, t_hi = _support(names["intruder.time_to_cpa_s"], fixed)
+        h_lo, h_hi = own_lo + dz_lo, own_hi + dz_hi
+        for p in platforms:
+            lim = LIMITS[p]
+            if v.floor_m < lim.altitude_min_m:
+                raise CardError(src, f"{key}.floor_m", f"{v.floor_m:g} m is below the {p}'s lowest "
+                                                       f"altitude; allowed at least {lim.altitude_min_m:g} m")
+            for c, m in (*v.marginals, *v.proposals):
+                if c and c != p and v.given == "intruder.platform":
+                    continue
+                where = f"{key}.by.{c}" if c else key
+                if m.high > lim.climb_rate_max_mps:
+                    raise CardError(src, f"{where}.high", f"{m.high:g} m/s climbs faster than the {p} "
+                                                          f"can; allowed at most {lim.climb_rate_max_mps:g} "
+                                                          f"m/s ({lim.basis})")
+                if -m.low > lim.descent_rate_max_mps:
+                    raise CardError(src, f"{where}.low", f"{m.low:g} m/s descends faster than the "
+                                                         f"{p} can; allowed at least "
+                                                         f"{-lim.descent_rate_max_mps:g} m/s ({lim.basis})")
+        if not v.floor_m < h_lo or not h_hi < v.ceiling_m:
+            raise CardError(src, f"{key}.floor_m", f"CPA heights {h_lo:g}-{h_hi:g} m (ownship altitude "
+                                                   "plus vertical miss) must lie strictly between "
+                                                   f"floor_m {v.floor_m:g} and ceiling_m {v.ceiling_m:g}, "
+                                                   "else the truncation of the rate can leave nothing")
+        # every draw's bounds contain [lo_all, hi_all]: the tightest corner of the support
+        lo_all = (h_hi - v.ceiling_m) / t_hi
+        hi_all = (h_lo - v.floor_m) / t_hi
+        if after > 0.0:
+            lo_all = max(lo_all, -(h_lo - v.floor_m) / after)
+            hi_all = min(hi_all, (v.ceiling_m - h_hi) / after)
+        for c, m in (*v.marginals, *v.proposals):
+            where = f"{key}.by.{c}" if c else key
+            lo, hi = max(m.low, lo_all), min(m.high, hi_all)
+            if not lo < hi or (m.kind == "normal"
+                               and dataclasses.replace(m, low=lo, high=hi)._normal_mass() < 1e-9):
+                raise CardError(src, where, f"the truncation can leave nothing: some draws allow only "
+                                            f"rates in [{lo_all:.3g}, {hi_all:.3g}] m/s, where this "
+                                            f"distribution on [{m.low:g}, {m.high:g}] has no mass")
+        if "vertical_rate_mps" in fixed and not lo_all <= float(fixed["vertical_rate_mps"]) <= hi_all:
+            raise CardError(src, "vertical_rate_mps", f"held at {fixed['vertical_rate_mps']:g} m/s: some "
+                                                      f"draws allow only [{lo_all:.3g}, {hi_all:.3g}] m/s")
+        top = max(abs(dz_lo) + max(0.0, max(m.high for _, m in v.marginals)) * t_hi,
+                  abs(dz_hi) + max(0.0, -min(m.low for _, m in v.marginals)) * t_hi)
+        top = min(top, max(v.ceiling_m - own_lo, own_hi - v.floor_m))
+        if top > 200.0:
+            raise CardError(src, f"{key}.ceiling_m", f"start offsets up to {top:g} m from the ownship; "
+                                                     "the card allows at most 200 m: lower ceiling_m or "
+                                                     "the rates")
+        variables = tuple(v if w.name == v.name else w for w in model.variables)
+        model = dataclasses.replace(model, variables=variables)
+    if "manoeuvre" in names:
+        for needed in MANOEUVRE_PARAMETERS:
+            if needed not in names or index[needed] < index["manoeuvre"]:
+                raise CardError(src, f"variable[{index['manoeuvre']}]", f"a manoeuvre needs "
+                                                                       f"{', '.join(MANOEUVRE_PARAMETERS)} "
+                                                                       "drawn after it")
+        s_lo, s_hi = _support(names["manoeuvre_start_s"], fixed)
+        t_lo = _support(names["intruder.time_to_cpa_s"], fixed)[0] if "intruder.time_to_cpa_s" in names \
+            else float(model.card.get("intruder", {}).get("time_to_cpa_s", 30.0))
+        if not 0.0 <= s_lo or s_hi > t_lo:
+            raise CardError(src, f"variable[{index['manoeuvre_start_s']}]",
+                            f"starts {s_lo:g}-{s_hi:g} s before CPA; allowed within [0, {t_lo:g}] s "
+                            "(the least time to CPA)")
+        r_lo, r_hi = _support(names["manoeuvre_turn_rate_deg_s"], fixed)
+        for p in platforms:
+            top = math.degrees(LIMITS[p].turn_rate_at(LIMITS[p].speed_max_mps))
+            if r_hi > top or r_lo <= 0.0:
+                raise CardError(src, f"variable[{index['manoeuvre_turn_rate_deg_s']}]",
+                                f"turn rates {r_lo:g}-{r_hi:g} deg/s; the {p} turns at most "
+                                f"{top:.3g} deg/s at its top speed: allowed (0, {top:.3g}]")
+    elif any(n in names for n in MANOEUVRE_PARAMETERS):
+        raise CardError(src, "variable", "manoeuvre parameters without a manoeuvre variable")
+    return model
 
 
 def _named_proposals(src: str, raw: Any, seen: Mapping[str, Variable]
@@ -568,7 +858,7 @@ def model_from_mapping(data: Mapping[str, Any], source: str) -> EncounterModel:
     model = EncounterModel(name, head["description"], tuple(sources), head["nmac"], card,
                            tuple(seen.values()), source, proposal_mix=float(joint_mix),
                            named_proposals=_named_proposals(source, data.get("proposals", {}), seen))
-    return model
+    return check_path_rules(model)
 
 
 def load_model(model: str | Path, overrides: Sequence[str] = ()) -> EncounterModel:
@@ -607,15 +897,15 @@ def load_model(model: str | Path, overrides: Sequence[str] = ()) -> EncounterMod
             v = names[key]
             typed = isinstance(value, str) if v.categorical else \
                 isinstance(value, (int, float)) and not isinstance(value, bool)
-            marginals = [v.marginal(fixed)] if not v.given or v.given in fixed else \
-                [m for _, m in v.marginals]
+            marginals = [v.marginal(fixed)] if (not v.given or v.given in fixed) and \
+                v.name != "vertical_rate_mps" else [m for _, m in v.marginals]
             if not typed or all(m.log_pdf(value) == -math.inf for m in marginals):
                 raise CardError(f"--set {text}", key, "outside the model's support of this variable")
             fixed[key] = value if v.categorical else float(value)
         else:
             card_sets.append(text)
     card = merge_overrides(dict(m.card), card_sets) if card_sets else m.card
-    m = dataclasses.replace(m, card=card, fixed=tuple(fixed.items()))
+    m = check_path_rules(dataclasses.replace(m, card=card, fixed=tuple(fixed.items())))
     check_model_cards(m)
     return m
 
@@ -675,7 +965,11 @@ def _toml_value(value: Any) -> str:
 
 
 def card_toml(data: Mapping[str, Any], header: str = "") -> str:
-    """A card mapping (scalars, then one level of tables) as TOML text that reads back equal."""
+    """A card mapping (scalars, then one level of tables) as TOML text that reads back equal.
+
+    A table's array of tables (an intruder's ``manoeuvre`` schedule) follows the table as
+    ``[[table.key]]`` blocks.
+    """
     lines = [f"# {line}" if line else "#" for line in header.splitlines()]
     tables = {k: v for k, v in data.items() if isinstance(v, Mapping)}
     for key, value in data.items():
@@ -684,8 +978,17 @@ def card_toml(data: Mapping[str, Any], header: str = "") -> str:
     for name, table in tables.items():
         lines.append("")
         lines.append(f"[{name}]")
+        arrays = {k: v for k, v in table.items() if isinstance(v, (list, tuple)) and v
+                  and all(isinstance(x, Mapping) for x in v)}
         for key, value in table.items():
             if isinstance(value, Mapping):
                 raise ValueError(f"{name}.{key}: nested tables are not written")
-            lines.append(f"{key} = {_toml_value(value)}")
+            if key not in arrays:
+                lines.append(f"{key} = {_toml_value(value)}")
+        for key, items in arrays.items():
+            for item in items:
+                lines.append("")
+                lines.append(f"[[{name}.{key}]]")
+                for k, value in item.items():
+                    lines.append(f"{k} = {_toml_value(value)}")
     return "\n".join(lines) + "\n"

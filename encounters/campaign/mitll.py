@@ -32,8 +32,10 @@ intruder's initial airspeed is the card's intruder speed and its altitude is the
 plus the pairing's vertical miss: draws whose airspeed lies outside the card platform's
 envelope or whose altitude the pairing model's ownship cannot meet (its altitude range) are
 rejected, i.e. the model is conditioned on encounters the cards can fly; the acceptance rate
-is reported. Cards fly constant velocities, so the track's accelerations, vertical rates and
-turns are written beside the cards (``tracks.csv``), not flown.
+is reported. The cards' intruder flies a constant velocity, so the track's accelerations,
+vertical rates and turns are written beside the cards (``tracks.csv``), not flown; the pairing
+model's own vertical rate and manoeuvre variables (if any) are left out, the network being the
+intruder's motion.
 
 Weighted (``visafe-sim sample FILE --proposal [NAME]``): the MIT LL model stays the target;
 the pairing's variables are drawn from the pairing model's proposal (its default or named
@@ -56,7 +58,12 @@ from typing import Any
 
 import numpy as np
 
-from encounters.campaign.encounter_model import DRAW_DECIMALS, EncounterModel, load_model
+from encounters.campaign.encounter_model import (
+    DRAW_DECIMALS,
+    MANOEUVRE_PARAMETERS,
+    EncounterModel,
+    load_model,
+)
 from encounters.core.cards import SEED_MAX
 from encounters.core.errors import CardError
 
@@ -527,7 +534,11 @@ def load_paired_model(path: str | Path, pairing: str, platform: str,
     alt = model.variable("ownship.altitude_m").marginal({})
     if "vertical_miss_m" not in {v.name for v in model.variables}:
         raise CardError(model.source, "variable", "a pairing model needs vertical_miss_m")
+    # the network describes the intruder's own motion (its vertical rates and turns are in
+    # tracks.csv): the pairing's vertical rate and manoeuvre are left out
+    own_motion = ("vertical_rate_mps", "manoeuvre", *MANOEUVRE_PARAMETERS)
     model = dataclasses.replace(model, fixed=tuple((k, v) for k, v in model.fixed
                                                    if k not in ("intruder.speed_mps",
-                                                                "ownship.altitude_m")))
+                                                                "ownship.altitude_m")),
+                                variables=tuple(v for v in model.variables if v.name not in own_motion))
     return PairedModel(net, model, platform, PLATFORM_SPEEDS_MPS[platform], (alt.low, alt.high))

@@ -79,8 +79,9 @@ def test_every_drawn_card_is_valid_and_round_trips():
         card = card_from_mapping(data, "<test>")
         assert tomllib.loads(card_toml(data, "header")) == data
         assert card.intruder.miss_distance_m == s.draw["intruder.miss_distance_m"]
-        dz = s.draw["vertical_miss_m"]
-        assert card.intruder.vertical_offset_m == abs(dz)
+        # the card's offset is the start's: the vertical miss at CPA minus rate x time to CPA
+        dz = s.draw["vertical_miss_m"] - s.draw["vertical_rate_mps"] * s.draw["intruder.time_to_cpa_s"]
+        assert card.intruder.vertical_offset_m == pytest.approx(abs(dz), abs=1e-6)
         assert card.intruder.horizon == ("above" if dz >= 0 else "below")
         geometries.add(card.intruder.geometry)
     assert geometries == {"head-on", "overtake", "crossing"}

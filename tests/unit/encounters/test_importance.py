@@ -52,14 +52,15 @@ def test_paired_risk_ratio_delta_method():
 
 def test_proposal_estimate_covers_the_exact_target_probability():
     """Without flying: the event 'nominal plan inside the NMAC cylinder' has an exact target
-    probability (uniform miss distances): 30/500 * 60/110. The weighted estimate from 4000
-    proposal draws must cover it, with a smaller standard error than plain Monte Carlo's."""
+    probability (uniform miss distances): 30/500 * 60/100 (vertical miss on [-45, 55] m). The
+    weighted estimate from 4000 proposal draws must cover it, with a smaller standard error than
+    plain Monte Carlo's."""
     model = load_model("suas")
     samples = imp.draw_samples(model, 4000, seed=99, proposal=True)
     w = np.array([s.weight for s in samples])
     event = np.array([s.draw["intruder.miss_distance_m"] < 30.0 and abs(s.draw["vertical_miss_m"]) < 30.0
                       for s in samples])
-    exact = 30.0 / 500.0 * 60.0 / 110.0
+    exact = 30.0 / 500.0 * 60.0 / 100.0
     r = imp.weighted_rate(w, event)
     assert r.low <= exact <= r.high
     mc_se = math.sqrt(exact * (1 - exact) / w.size)
