@@ -18,10 +18,14 @@ refits the density to the generation's elites:
 - the sampling density of a continuous variable is a normal truncated to the target's support
   (per category when the variable depends on one), of a categorical variable its category
   probabilities (at least :data:`MIN_CATEGORY_P` each, so none is lost);
-- elites: while a generation has fewer failures than ``elite_fraction x population``, the runs
-  with the lowest failure score (:func:`failure_score`: below 1 is a failure, so the search
-  climbs towards the failure region); once it has more, the failures of highest *target*
-  density, so the search then moves towards the most likely failure instead of the deepest;
+- elites (``--elites``, :func:`select_elites`), ``n = elite_fraction x population`` runs:
+  ``archive`` (default): the n runs of lowest failure score (:func:`failure_score`: at most 1
+  is a failure, lower is deeper) among *every* run of the search so far, so a lucky generation
+  (the policy's failures are random where the perception is: the same encounter fails under one
+  seed and not another) neither drags the density away nor is forgotten; ``generation`` (the
+  rule before): while the last generation has fewer than n failures its n runs of lowest score,
+  once it has more its failures of highest *target* density (towards the most likely failure;
+  with a uniform box they tie and the first found are taken);
 - refit: the mean of the elites (not smoothed) and their standard deviation smoothed,
   sd = b sd_elites + (1 - b) sd_old with b = :data:`STD_SMOOTHING`, and kept above
   :data:`MIN_STD_FRACTION` of the support (a standard deviation that collapses as fast as the
@@ -76,6 +80,7 @@ from encounters.core.errors import CardError, VisafeSimError
 
 FAILURES = ("nmac", "los", "infeasible")
 METHODS = ("ce", "mc")
+ELITE_RULES = ("archive", "generation")
 STD_SMOOTHING = 0.6
 CATEGORY_SMOOTHING = 0.7
 MIN_STD_FRACTION = 0.03
@@ -92,7 +97,8 @@ class FalsifySpec:
 
     target: the card or model argument; overrides: ``--set`` on it; budget: runs in all;
     population: runs per generation; elite_fraction: of a generation; policy: nominal or
-    visafe; failure: one of :data:`FAILURES`; method: one of :data:`METHODS`; seed: of the draws.
+    visafe; failure: one of :data:`FAILURES`; method: one of :data:`METHODS`; seed: of the draws;
+    elites: the elite rule, one of :data:`ELITE_RULES` (see the module docstring).
     """
 
     target: str
@@ -104,6 +110,7 @@ class FalsifySpec:
     method: str = "ce"
     seed: int = 0
     overrides: tuple[str, ...] = ()
+    elites: str = "archive"
 
     def __post_init__(self) -> None:
         """Refuse a search that cannot run, before anything is written."""
@@ -111,6 +118,8 @@ class FalsifySpec:
             raise VisafeSimError(f"--failure {self.failure!r}: allowed: {', '.join(FAILURES)}")
         if self.method not in METHODS:
             raise VisafeSimError(f"--method {self.method!r}: allowed: {', '.join(METHODS)}")
+        if self.elites not in ELITE_RULES:
+            raise VisafeSimError(f"--elites {self.elites!r}: allowed: {', '.join(ELITE_RULES)}")
         if self.policy not in ("nominal", "visafe"):
             raise VisafeSimError(f"--policy {self.policy!r}: allowed: nominal, visafe")
         if isinstance(self.budget, bool) or not 1 <= self.budget <= 1_000_000:
@@ -394,6 +403,24 @@ class SearchResult:
         return max(fails, key=lambda r: r.log_target) if fails else None
 
 
+def select_elites(rule: str, generation: Sequence[SearchRun], flown: Sequence[SearchRun],
+                  n_elite: int) -> list[SearchRun]:
+    """The runs the density is refitted to (error runs never are).
+
+    ``generation``: the last generation's runs; ``flown``: every run of the search so far
+    (the last generation's included). ``archive``: the ``n_elite`` judged runs of ``flown``
+    of lowest score (ties: the first flown); ``generation``: see the module docstring.
+    """
+    if rule == "archive":
+        judged = [r for r in flown if r.failed is not None]
+        return sorted(judged, key=lambda r: r.score)[:n_elite]  # type: ignore[arg-type, return-value]
+    fails = [r for r in generation if r.failed]
+    if len(fails) >= n_elite:
+        return sorted(fails, key=lambda r: -r.log_target)[:n_elite]
+    judged = [r for r in generation if r.failed is not None]
+    return sorted(judged, key=lambda r: r.score)[:n_elite]  # type: ignore[arg-type, return-value]
+
+
 def _gen_dir(out_dir: Path, g: int) -> Path:
     return out_dir / f"gen-{g:03d}"
 
@@ -421,7 +448,10 @@ def run_search(spec: FalsifySpec, out_dir: Path, *, workers: int = 1, engine: st
     spec_json["overrides"] = list(spec.overrides)
     if stored_path.exists():
         stored = json.loads(stored_path.read_text(encoding="utf-8"))
-        differ = sorted(k for k in spec_json if k != "budget" and stored.get(k) != spec_json[k])
+        stored.setdefault("elites", "generation")  # searches stored before the option had it
+        # only --budget may change; a Monte Carlo search has no elites
+        free = {"budget", "elites"} if spec.method == "mc" else {"budget"}
+        differ = sorted(k for k in spec_json if k not in free and stored.get(k) != spec_json[k])
         if differ:
             raise VisafeSimError(f"--out {out_dir}: holds a search started with {differ[0]} = "
                                  f"{stored.get(differ[0])!r}, not {spec_json[differ[0]]!r}; "
@@ -485,10 +515,7 @@ def run_search(spec: FalsifySpec, out_dir: Path, *, workers: int = 1, engine: st
             f"({len(runs)} runs, {sum(1 for r in runs if r.failed)} failures so far)")
         judged = [r for r in this if r.failed is not None]
         if spec.method == "ce" and judged:
-            if len(fails) >= n_elite:
-                elites = sorted(fails, key=lambda r: -r.log_target)[:n_elite]
-            else:
-                elites = sorted(judged, key=lambda r: r.score)[:n_elite]  # type: ignore[arg-type, return-value]
+            elites = select_elites(spec.elites, this, runs, n_elite)
             density = refit(model, density or _initial_density(model), [e.draw for e in elites])
     result = SearchResult(spec, model, tuple(runs), tuple(densities))
     write_results(result, out_dir)

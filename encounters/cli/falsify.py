@@ -26,6 +26,10 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--population", type=int, default=50, help="runs per generation (default 50)")
     p.add_argument("--elite-fraction", type=float, default=0.2,
                    help="fraction of a generation refitted to (default 0.2)")
+    p.add_argument("--elites", default="archive",
+                   help="archive (default: the lowest failure scores of every run so far) or "
+                        "generation (the last generation's, then its failures of highest "
+                        "target density: the rule before)")
     p.add_argument("--policy", default="visafe", help="nominal or visafe (default visafe)")
     p.add_argument("--failure", default="nmac",
                    help="nmac (default), los (loss of separation) or infeasible (filter needed slack)")
@@ -46,7 +50,7 @@ def cmd_falsify(args: argparse.Namespace) -> int:
     spec = FalsifySpec(target=args.target, budget=args.budget, population=args.population,
                        elite_fraction=args.elite_fraction, policy=args.policy,
                        failure=args.failure, method=args.method, seed=args.seed,
-                       overrides=tuple(args.overrides))
+                       overrides=tuple(args.overrides), elites=args.elites)
     try:
         result = run_search(spec, args.out, workers=args.workers, engine=args.engine,
                             ray_address=args.ray_address, run_fn=args.run_function,

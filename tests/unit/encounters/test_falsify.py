@@ -136,3 +136,45 @@ def test_the_search_runs_estimate_the_target_failure_probability(tmp_path):
     assert ce.failures_per_1000 > 3 * 30.0  # the raw fraction is not the target's
     # a Monte Carlo search's estimate is its plain failure fraction
     assert target_failure_rate(ce.model, "mc", summary["densities"], runs)[0] == len(ce.failures) / 400
+
+
+def _run(generation, score, log_target=0.0):
+    """A flown run of a search (no result): score None is an error run."""
+    from encounters.campaign.falsify import SearchRun
+
+    failed = None if score is None else score <= 1.0
+    return SearchRun(generation, f"c{generation}-{score}", Path("x.toml"), {}, log_target, score,
+                     failed, "ok", None)
+
+
+def test_archive_elites_are_the_lowest_scores_of_every_generation_so_far():
+    from encounters.campaign.falsify import select_elites
+
+    earlier = [_run(0, 0.2), _run(0, 0.4), _run(0, 5.0)]
+    last = [_run(1, 0.9), _run(1, 1.5), _run(1, 3.0), _run(1, None)]
+    flown = earlier + last
+    assert [r.score for r in select_elites("archive", last, flown, 3)] == [0.2, 0.4, 0.9]
+    # the rule before knew only the last generation
+    assert [r.score for r in select_elites("generation", last, flown, 3)] == [0.9, 1.5, 3.0]
+    # ... and, with enough failures in it, took those of highest target density, not the deepest
+    last = [_run(1, 0.9, log_target=-1.0), _run(1, 0.1, log_target=-2.0), _run(1, 0.5, log_target=-3.0)]
+    assert [r.score for r in select_elites("generation", last, earlier + last, 2)] == [0.9, 0.1]
+    assert [r.score for r in select_elites("archive", last, earlier + last, 2)] == [0.1, 0.2]
+
+
+def test_a_search_stored_before_the_elites_option_continues_under_its_rule(tmp_path):
+    out = tmp_path / "s"
+    first = run_search(_spec(budget=40, elites="generation"), out, workers=0, run_fn=RUN_FUNCTION)
+    stored = json.loads((out / "falsify.json").read_text())
+    del stored["elites"]
+    (out / "falsify.json").write_text(json.dumps(stored))
+    with pytest.raises(VisafeSimError, match="elites = 'generation'"):
+        run_search(_spec(budget=80), out, workers=0, run_fn=RUN_FUNCTION)
+    longer = run_search(_spec(budget=160, elites="generation"), out, workers=0, run_fn=RUN_FUNCTION)
+    assert [r.draw for r in longer.runs[:40]] == [r.draw for r in first.runs]
+    # generation 0 is the same Monte Carlo draw; later ones differ between the rules
+    other = run_search(_spec(budget=160), tmp_path / "a", workers=0, run_fn=RUN_FUNCTION)
+    assert [r.draw for r in other.runs[:40]] == [r.draw for r in longer.runs[:40]]
+    assert [r.draw for r in other.runs[40:]] != [r.draw for r in longer.runs[40:]]
+    with pytest.raises(VisafeSimError, match="--elites"):
+        _spec(elites="best")
