@@ -1,13 +1,16 @@
 """Importance sampling against plain Monte Carlo on the same model: agreement and runs saved.
 
-``python3 -m benchmarks.study_importance IS_DIR MC_DIR``
+``python3 -m benchmarks.study_importance IS_DIR [IS_DIR ...] MC_DIR``
 
-Reads two ``visafe-sim sample ... --run`` directories (their ``estimates.json``): one drawn
-from the model's proposal (weighted), one from the model itself (plain Monte Carlo). Prints a
-Markdown table per policy and event: both estimates with their 95 % intervals and runs, the
-difference in units of its standard error (|z| < 2: they agree), and the runs plain Monte
-Carlo would need for the weighted estimate's standard error, p (1 - p) / SE_IS^2 with p the
-Monte Carlo estimate, divided by the weighted runs used (the factor of runs saved). Nothing is
+Reads ``visafe-sim sample ... --run`` directories (their ``estimates.json``): one or more drawn
+from the model's proposal (weighted), the last from the model itself (plain Monte Carlo).
+Prints a Markdown table per weighted directory, per policy and event: both estimates with
+their 95 % intervals and runs, the difference in units of its standard error (|z| < 2: they
+agree), and the runs plain Monte Carlo would need for the weighted estimate's standard error,
+p (1 - p) / SE_IS^2 with p the Monte Carlo estimate, divided by the weighted runs used (the
+factor of runs saved). Several weighted directories of the same proposal (other seeds) are
+also pooled as one weighted sample: the mean of w I over all their runs and its standard
+error, recovered exactly from each directory's mean, standard error and runs. Nothing is
 flown here.
 """
 
@@ -18,23 +21,32 @@ import json
 import math
 from pathlib import Path
 
+EVENTS = ("nmac", "loss_of_separation")
+Z95 = 1.959963984540054  # two-sided 95 % normal quantile, as the weighted intervals
 
-def main() -> None:
-    """Print the table."""
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("is_dir", type=Path)
-    p.add_argument("mc_dir", type=Path)
-    args = p.parse_args()
-    est_is = json.loads((args.is_dir / "estimates.json").read_text())["estimates"]
-    est_mc = json.loads((args.mc_dir / "estimates.json").read_text())["estimates"]
-    print(f"IS: {est_is['samples']} draws (ESS of the weights {est_is['ess']:.1f}, "
-          f"{est_is['errors']} error runs); MC: {est_mc['samples']} draws ({est_mc['errors']} error runs)\n")
+
+def pooled(rates: list[dict]) -> dict:
+    """One weighted rate from several independent ones of the same proposal (their
+    ``estimate``, ``std_error`` = sd(w I) / sqrt(runs), ``runs``): mean of w I over all runs and
+    its standard error (sample sd with ddof 1, as each directory's)."""
+    n = sum(r["runs"] for r in rates)
+    mean = sum(r["estimate"] * r["runs"] for r in rates) / n
+    squares = sum((r["runs"] - 1) * r["runs"] * r["std_error"] ** 2 + r["runs"] * r["estimate"] ** 2
+                  for r in rates)  # sum of (w I)^2 over each directory's runs
+    var = max(0.0, (squares - n * mean * mean) / (n - 1))
+    se = math.sqrt(var / n)
+    return {"estimate": mean, "std_error": se, "runs": n, "low": max(0.0, mean - Z95 * se),
+            "high": mean + Z95 * se}
+
+
+def table(est_mc: dict, rates_is: dict) -> None:
+    """Print one comparison table (``rates_is``: policy -> event -> weighted rate)."""
     print("| policy | event | IS estimate [95 % CI] (runs) | MC estimate [95 % CI] (runs) | z | "
           "MC runs for the IS standard error | runs saved |")
     print("|---|---|---|---|---|---|---|")
     for policy in ("nominal", "visafe"):
-        for event in ("nmac", "loss_of_separation"):
-            a = est_is["rates"].get(policy, {}).get(event)
+        for event in EVENTS:
+            a = rates_is.get(policy, {}).get(event)
             b = est_mc["rates"].get(policy, {}).get(event)
             if not a or not b:
                 continue
@@ -46,11 +58,38 @@ def main() -> None:
             print(f"| {policy} | {event} | {a['estimate']:.4f} {ci(a)} ({a['runs']}) | "
                   f"{b['estimate']:.4f} {ci(b)} ({b['runs']}) | {z:+.2f} | {n_eq:.0f} | "
                   f"{n_eq / a['runs']:.1f}x |")
-    for name, est in (("IS", est_is), ("MC", est_mc)):
-        r = est.get("risk_ratio")
-        if r and r.get("estimate") is not None:
-            print(f"\n{name} risk ratio visafe / nominal: {r['estimate']:.3f} "
-                  f"[{r['low']:.3f}, {r['high']:.3f}] over {r['pairs']} pairs")
+
+
+def main() -> None:
+    """Print the tables."""
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("is_dirs", type=Path, nargs="+", metavar="IS_DIR")
+    p.add_argument("mc_dir", type=Path)
+    args = p.parse_args()
+    est_mc = json.loads((args.mc_dir / "estimates.json").read_text())["estimates"]
+    all_is = []
+    for i, is_dir in enumerate(args.is_dirs):
+        est_is = json.loads((is_dir / "estimates.json").read_text())["estimates"]
+        all_is.append(est_is)
+        if len(args.is_dirs) > 1:
+            print(("\n" if i else "") + f"## {is_dir}\n")
+        print(f"IS: {est_is['samples']} draws (ESS of the weights {est_is['ess']:.1f}, "
+              f"{est_is['errors']} error runs); MC: {est_mc['samples']} draws "
+              f"({est_mc['errors']} error runs)\n")
+        table(est_mc, est_is["rates"])
+        for name, est in (("IS", est_is), ("MC", est_mc)):
+            r = est.get("risk_ratio")
+            if r and r.get("estimate") is not None:
+                print(f"\n{name} risk ratio visafe / nominal: {r['estimate']:.3f} "
+                      f"[{r['low']:.3f}, {r['high']:.3f}] over {r['pairs']} pairs")
+    if len(all_is) > 1:
+        rates = {policy: {event: pooled([e["rates"][policy][event] for e in all_is])
+                          for event in EVENTS}
+                 for policy in ("nominal", "visafe") if all(policy in e["rates"] for e in all_is)}
+        print(f"\n## pooled: {len(all_is)} weighted sets, {sum(e['samples'] for e in all_is)} draws "
+              f"(sum of their ESS {sum(e['ess'] for e in all_is):.1f}, "
+              f"{sum(e['errors'] for e in all_is)} error runs)\n")
+        table(est_mc, rates)
 
 
 if __name__ == "__main__":

@@ -133,3 +133,19 @@ def test_sample_cli_draws_the_proposal_as_valid_cards(tmp_path, capsys):
     samples = imp.read_samples(out)
     assert len(samples) == 6 and all(s.weight <= 20.0 + 1e-9 for s in samples)
     assert sorted(p.name for p in (out / "cards").iterdir()) == [f"{s.card_id}.toml" for s in samples]
+
+
+def test_study_importance_pools_sets_as_one_weighted_sample():
+    """Pooling several sets' (estimate, standard error, runs) gives the rate of their runs together."""
+    from benchmarks.study_importance import pooled
+
+    rng = np.random.default_rng(3)
+    w = rng.uniform(0.05, 20.0, 900)
+    x = rng.uniform(size=900) < 0.02
+    parts = [imp.weighted_rate(w[a:b], x[a:b]).__dict__ for a, b in ((0, 300), (300, 596), (596, 900))]
+    whole = imp.weighted_rate(w, x)
+    got = pooled(parts)
+    assert got["runs"] == 900
+    assert got["estimate"] == pytest.approx(whole.estimate, rel=1e-12)
+    assert got["std_error"] == pytest.approx(whole.std_error, rel=1e-9)
+    assert (got["low"], got["high"]) == pytest.approx((whole.low, whole.high), rel=1e-9)
