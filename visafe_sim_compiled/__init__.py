@@ -45,6 +45,8 @@ MODULES = (
     "aircraft.multirotor_control",
     "aircraft.vtol",
     "sitl.embedded",
+    "sitl.lockstep.json_protocol",
+    "sitl.lockstep.physics",
     "visafe.control.nominal",
     "visafe.control.setpoint",
     "visafe.control.safety_filter",

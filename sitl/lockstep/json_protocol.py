@@ -29,6 +29,8 @@ import math
 import struct
 from dataclasses import dataclass
 
+from sitl.lockstep.errors import LockstepProtocolError
+
 MAGIC_16 = 18458
 """Magic of the 16-channel servo packet."""
 MAGIC_32 = 29569
@@ -45,10 +47,6 @@ unpack_servo_16 = _LAYOUTS[MAGIC_16].unpack
 
 For the per-frame fast path (:meth:`sitl.lockstep.physics.LockstepPhysics.handle_datagram`):
 the caller checks the length and the magic, and falls back to :func:`parse_servo_packet`."""
-
-
-class LockstepProtocolError(ValueError):
-    """A datagram that is not a valid SITL servo packet (length or magic)."""
 
 
 @dataclass(frozen=True)

@@ -55,6 +55,7 @@ from aircraft.geodesy import Site
 from aircraft.multirotor import X6Ownship
 from aircraft.multirotor_control import G_MSS, thrust_fraction
 from aircraft.wind import Wind
+from sitl.lockstep.errors import LockstepError
 from sitl.lockstep.json_protocol import (
     MAGIC_16,
     SERVO_16_SIZE,
@@ -78,10 +79,6 @@ _CLONE_NEWNET = 0x40000000
 _SIOCGIFFLAGS = 0x8913
 _SIOCSIFFLAGS = 0x8914
 _IFF_UP = 0x1
-
-
-class LockstepError(RuntimeError):
-    """The lockstep link failed (no frame in time, SITL gone, socket set-up failed)."""
 
 
 def json_port(instance: int) -> int:
@@ -303,7 +300,8 @@ class LockstepPhysics:
     def sample(self) -> PhysicsSample:
         """What the last reply said (timestamp, IMU, position from home, velocity, attitude)."""
         v = self._reply_values()
-        return PhysicsSample(v[0], v[1:4], v[4:7], v[7:10], v[13:16], v[10:13])
+        return PhysicsSample(v[0], (v[1], v[2], v[3]), (v[4], v[5], v[6]), (v[7], v[8], v[9]),
+                             (v[13], v[14], v[15]), (v[10], v[11], v[12]))
 
     def handle_datagram(self, data: bytes) -> bytes | None:
         """Process one datagram from SITL; return the reply to send (None: send nothing).

@@ -13,31 +13,33 @@ from sitl.lockstep.physics import LockstepPhysics
 NARDO = Site("Nardo Airfield", 40.583400556, -79.899774722, 300.0)
 
 
-class GeneralPathPhysicsTestDouble(LockstepPhysics):
-    """LockstepPhysics answering every frame through the general path (dataclass parse,
+class GeneralPathPhysicsTestDouble:
+    """A LockstepPhysics answering every frame through the general path (dataclass parse,
     ServoFrame.motor_commands, a fresh state read for the reply, str formatting): the
-    reference the fast path must reproduce byte for byte."""
+    reference the fast path must reproduce byte for byte. It wraps the physics rather than
+    subclassing it: the compiled build's LockstepPhysics is a native class."""
 
-    def _reply_values(self) -> tuple[float, ...]:
-        self._airborne_state = None
-        return super()._reply_values()
+    def __init__(self, physics: LockstepPhysics) -> None:
+        self.physics = physics
 
     def handle_datagram(self, data: bytes) -> bytes | None:
+        p = self.physics
         try:
             frame = parse_servo_packet(data)
         except jp.LockstepProtocolError:
-            self.bad_packets += 1
+            p.bad_packets += 1
             return None
-        kind = self.tracker.classify(frame.frame_count)
+        kind = p.tracker.classify(frame.frame_count)
         if kind is FrameKind.REPEATED:
             return None
         if kind is FrameKind.RESTART:
-            self._reset_vehicle()
-        self.frame_rate_hz = frame.frame_rate_hz
-        self.pwm_us = frame.pwm_us
-        self._step(frame.motor_commands())
-        self._ts = jp.next_timestamp(self._ts, self.step_us)
-        values = self._reply_values()
+            p._reset_vehicle()
+        p.frame_rate_hz = frame.frame_rate_hz
+        p.pwm_us = frame.pwm_us
+        p._step(frame.motor_commands())
+        p._ts = jp.next_timestamp(p._ts, p.step_us)
+        p._airborne_state = None  # the reply reads the state again
+        values = p._reply_values()
         assert all(np.isfinite(values))
         return (jp._REPLY_FORMAT % values).encode("ascii")
 
@@ -71,18 +73,20 @@ def _frames() -> list[bytes]:
 
 def test_fast_path_matches_general_path_byte_for_byte() -> None:
     fast = LockstepPhysics(NARDO, CALM, np.array([100.0, -50.0, 0.0]), 0.5)
-    ref = GeneralPathPhysicsTestDouble(NARDO, CALM, np.array([100.0, -50.0, 0.0]), 0.5)
+    ref = GeneralPathPhysicsTestDouble(
+        LockstepPhysics(NARDO, CALM, np.array([100.0, -50.0, 0.0]), 0.5))
     replies = 0
     for data in _frames():
         a, b = fast.handle_datagram(data), ref.handle_datagram(data)
         assert a == b
         replies += a is not None
     assert fast.liftoffs >= 1 and not fast.grounded
-    assert fast.stats() == ref.stats()
+    assert fast.stats() == ref.physics.stats()
     assert fast.tracker.repeated == 1 and fast.tracker.lost == 3 and fast.tracker.restarts == 1
     assert fast.bad_packets == 1 and replies > 1400
-    assert fast.sample() == ref.sample()
-    assert fast.pwm_us == ref.pwm_us and fast.frame_rate_hz == ref.frame_rate_hz
+    assert fast.sample() == ref.physics.sample()
+    assert fast.pwm_us == ref.physics.pwm_us
+    assert fast.frame_rate_hz == ref.physics.frame_rate_hz
 
 
 def test_bytes_template_formats_like_the_str_template() -> None:
