@@ -10,8 +10,11 @@ agree), and the runs plain Monte Carlo would need for the weighted estimate's st
 p (1 - p) / SE_IS^2 with p the Monte Carlo estimate, divided by the weighted runs used (the
 factor of runs saved). Several weighted directories of the same proposal (other seeds) are
 also pooled as one weighted sample: the mean of w I over all their runs and its standard
-error, recovered exactly from each directory's mean, standard error and runs. Nothing is
-flown here.
+error, recovered exactly from each directory's mean, standard error and runs. With
+``--bootstrap B`` the runs saved of the weighted sample (pooled, if several) get a 95 %
+percentile interval from B resamplings of its runs (w I read from ``samples.csv`` and the
+run store; p held at the Monte Carlo estimate, whose own uncertainty is not in it). Nothing
+is flown here.
 """
 
 from __future__ import annotations
@@ -20,6 +23,8 @@ import argparse
 import json
 import math
 from pathlib import Path
+
+import numpy as np
 
 EVENTS = ("nmac", "loss_of_separation")
 Z95 = 1.959963984540054  # two-sided 95 % normal quantile, as the weighted intervals
@@ -37,6 +42,33 @@ def pooled(rates: list[dict]) -> dict:
     se = math.sqrt(var / n)
     return {"estimate": mean, "std_error": se, "runs": n, "low": max(0.0, mean - Z95 * se),
             "high": mean + Z95 * se}
+
+
+def weighted_terms(is_dir: Path) -> dict[str, dict[str, np.ndarray]]:
+    """policy -> event -> w I of each run flown ok (shape (runs,)), from the directory's
+    ``samples.csv`` and run store (as its ``estimates.json`` was computed)."""
+    from encounters.campaign import importance as imp
+    from encounters.campaign.store import ResultStore
+
+    weight = {s.card_id: s.weight for s in imp.read_samples(is_dir)}
+    runs: dict[str, list[tuple[float, object]]] = {}
+    with ResultStore.in_dir(is_dir / imp.RUNS_DIR) as store:
+        for rec in store.records():
+            if rec.key.scenario in weight and rec.status == "ok" and rec.result is not None:
+                runs.setdefault(rec.key.policy, []).append((weight[rec.key.scenario], rec.result))
+    return {policy: {e: np.array([w * bool(getattr(r, e)) for w, r in rows]) for e in EVENTS}
+            for policy, rows in runs.items()}
+
+
+def bootstrap_runs_saved(terms: np.ndarray, p_mc: float, resamples: int,
+                         seed: int = 0) -> tuple[float, float]:
+    """95 % percentile interval of p (1 - p) / var(w I) (the runs saved) over resamplings of
+    the runs (``terms``: w I per run, shape (runs,)), p held at the Monte Carlo estimate."""
+    rng = np.random.default_rng(seed)
+    var = np.array([terms[rng.integers(0, terms.size, terms.size)].var(ddof=1) for _ in range(resamples)])
+    saved = p_mc * (1.0 - p_mc) / var[var > 0]
+    low, high = np.percentile(saved, [2.5, 97.5])
+    return float(low), float(high)
 
 
 def table(est_mc: dict, rates_is: dict) -> None:
@@ -65,6 +97,8 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("is_dirs", type=Path, nargs="+", metavar="IS_DIR")
     p.add_argument("mc_dir", type=Path)
+    p.add_argument("--bootstrap", type=int, default=0, metavar="B",
+                   help="resamplings for an interval of the runs saved (default 0: none)")
     args = p.parse_args()
     est_mc = json.loads((args.mc_dir / "estimates.json").read_text())["estimates"]
     all_is = []
@@ -90,6 +124,19 @@ def main() -> None:
               f"(sum of their ESS {sum(e['ess'] for e in all_is):.1f}, "
               f"{sum(e['errors'] for e in all_is)} error runs)\n")
         table(est_mc, rates)
+    if args.bootstrap > 0:
+        sets = [weighted_terms(d) for d in args.is_dirs]
+        which = "the pooled sample's" if len(sets) > 1 else "the weighted sample's"
+        print(f"\nRuns saved, 95 % bootstrap interval of {which} runs ({args.bootstrap} resamplings, "
+              "p held at the Monte Carlo estimate):\n")
+        for policy in ("nominal", "visafe"):
+            for event in EVENTS:
+                b = est_mc["rates"].get(policy, {}).get(event)
+                if not b or not all(policy in s for s in sets):
+                    continue
+                terms = np.concatenate([s[policy][event] for s in sets])
+                low, high = bootstrap_runs_saved(terms, b["estimate"], args.bootstrap)
+                print(f"- {policy} {event}: [{low:.1f}x, {high:.1f}x] over {terms.size} runs")
 
 
 if __name__ == "__main__":

@@ -149,3 +149,17 @@ def test_study_importance_pools_sets_as_one_weighted_sample():
     assert got["estimate"] == pytest.approx(whole.estimate, rel=1e-12)
     assert got["std_error"] == pytest.approx(whole.std_error, rel=1e-9)
     assert (got["low"], got["high"]) == pytest.approx((whole.low, whole.high), rel=1e-9)
+
+
+def test_study_importance_bootstrap_interval_of_runs_saved():
+    """Plain Monte Carlo runs (unit weights) save nothing: the interval holds 1x; weighted runs
+    with a quarter of the variance save about 4x."""
+    from benchmarks.study_importance import bootstrap_runs_saved
+
+    rng = np.random.default_rng(4)
+    plain = (rng.uniform(size=2000) < 0.05).astype(float)
+    low, high = bootstrap_runs_saved(plain, 0.05, 400)
+    assert low < 1.0 < high and high / low < 2.0
+    weighted = np.where(rng.uniform(size=2000) < 0.2, 0.25, 0.0)  # mean 0.05, variance 0.0100
+    low, high = bootstrap_runs_saved(weighted, 0.05, 400)
+    assert low < 0.05 * 0.95 / weighted.var(ddof=1) < high and 3.0 < low and high < 6.0
