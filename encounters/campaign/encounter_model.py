@@ -715,8 +715,11 @@ def check_path_rules(model: EncounterModel) -> EncounterModel:
         if after > 0.0:
             lo_all = max(lo_all, -(h_lo - v.floor_m) / after)
             hi_all = min(hi_all, (v.ceiling_m - h_hi) / after)
-        for c, m in (*v.marginals, *v.proposals):
-            where = f"{key}.by.{c}" if c else key
+        named = [(f"proposals.{pname}.variables.vertical_rate_mps", c, q)
+                 for pname, prop in model.named_proposals
+                 for vname, parts, _ in prop.variables if vname == v.name for c, q in parts]
+        for where, c, m in [(key, c, m) for c, m in (*v.marginals, *v.proposals)] + named:
+            where = f"{where}.by.{c}" if c and where == key else (f"{where}.{c}" if c else where)
             lo, hi = max(m.low, lo_all), min(m.high, hi_all)
             if not lo < hi or (m.kind == "normal"
                                and dataclasses.replace(m, low=lo, high=hi)._normal_mass() < 1e-9):

@@ -226,3 +226,30 @@ def test_holding_the_rate_is_allowed_only_where_every_draw_allows_it():
     assert all(s.draw["vertical_rate_mps"] == 0.0 for s in imp.draw_samples(m, 5, seed=1))
     with pytest.raises(CardError, match="some draws allow only"):
         load_model("suas", ["vertical_rate_mps=2.0"])
+
+
+def test_a_blunder_category_writes_a_blunder_segment_the_card_loader_accepts(tmp_path):
+    path = _bad(tmp_path, 'values = ["none", "turn"]\nweights = [0.75, 0.25]',
+                'values = ["none", "turn", "blunder"]\nweights = [0.5, 0.25, 0.25]')
+    m = load_model(path, ["manoeuvre=blunder", "intruder.time_to_cpa_s=40.0"])
+    for s in imp.draw_samples(m, 5, seed=2):
+        data = m.card_mapping(s.draw, s.card_id, s.seed)
+        segment = data["intruder"]["manoeuvre"][-1]
+        assert segment["kind"] == "blunder" and "heading_deg" not in segment
+        assert segment["at_s"] == pytest.approx(40.0 - s.draw["manoeuvre_start_s"], abs=1e-3)
+        card = card_from_mapping(data, "<test>")
+        assert card.intruder.manoeuvre[-1].kind == "blunder"
+
+
+def test_a_named_proposal_of_the_rate_that_can_leave_nothing_is_refused(tmp_path):
+    extra = ('\n[proposals.climbers]\nmix = 0.5\nreason = "test"\n'
+             '[proposals.climbers.variables.vertical_rate_mps.multirotor]\n'
+             'kind = "uniform"\nlow = 0.5\nhigh = 2.5\n'
+             '[proposals.climbers.variables.vertical_rate_mps.vtol]\n'
+             'kind = "uniform"\nlow = -3.0\nhigh = 3.0\n')
+    path = tmp_path / "bad.toml"
+    path.write_text(SUAS + extra)
+    with pytest.raises(CardError) as err:
+        load_model(path)
+    assert err.value.key == "proposals.climbers.variables.vertical_rate_mps.multirotor"
+    assert "truncation can leave nothing" in str(err.value)
