@@ -4,10 +4,12 @@
 
 Flies N draws of the model (truth perception, nominal policy, embedded ownship) and reads,
 from each trajectory log, the intruder's height at the nominal CPA time minus the drawn CPA
-height (ownship altitude + vertical miss). The cards command a straight altitude line through
-the CPA point; the airframe's altitude loop follows it with a lag, so the error is about
--rate x lag. Prints per platform the median and largest |error| (m) and the lag, error / -rate
-(s, over draws with |rate| > 0.3 m/s). Nothing is fitted.
+height (ownship altitude + vertical miss). The cards command an altitude ramp at the drawn
+rate that starts rate x L nearer the CPA height (L: the platform's climb lag,
+``encounter_model.CLIMB_LAG_S``); the airframe trails the command by its true lag L', so the
+error is about rate x (L - L'). Prints per platform the median and largest |error| (m) and the
+measured lag L' = L - error / rate (s, over draws with |rate| > 0.3 m/s), the figure
+``CLIMB_LAG_S`` holds. Nothing is fitted.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ import argparse
 import numpy as np
 
 from encounters.campaign import importance as imp
-from encounters.campaign.encounter_model import load_model
+from encounters.campaign.encounter_model import CLIMB_LAG_S, load_model
 from encounters.core.cards import card_from_mapping
 from encounters.core.loop import run_encounter
 
@@ -41,11 +43,12 @@ def main(argv: list[str] | None = None) -> int:
         rows.append((str(s.draw["intruder.platform"]), float(s.draw["vertical_rate_mps"]), h[i] - h_cpa))
     for platform in sorted({p for p, _, _ in rows}):
         errs = [(r, e) for p, r, e in rows if p == platform]
-        lags = [-e / r for r, e in errs if abs(r) > 0.3]
+        lags = [CLIMB_LAG_S.get(platform, 0.0) - e / r for r, e in errs if abs(r) > 0.3]
         line = (f"{platform}: {len(errs)} draws, |CPA height error| median "
                 f"{np.median([abs(e) for _, e in errs]):.3f} m, max {max(abs(e) for _, e in errs):.3f} m")
         if lags:
-            line += f"; lag median {np.median(lags):.2f} s [{min(lags):.2f}, {max(lags):.2f}]"
+            line += (f"; lag median {np.median(lags):.2f} s [{min(lags):.2f}, {max(lags):.2f}] "
+                     f"(the cards lead by {CLIMB_LAG_S.get(platform, 0.0):g} s)")
         print(line)
     return 0
 

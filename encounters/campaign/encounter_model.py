@@ -41,26 +41,26 @@ Derived variables (:data:`DERIVED`) write several card keys:
   (opposite course), else a ``crossing`` at that angle (the card's crossing range is 10-170).
 - ``vertical_miss_m``: intruder height minus ownship height at CPA, m (positive = above the
   horizon): ``intruder.horizon`` and ``intruder.vertical_offset_m``.
-
 - ``vertical_rate_mps``: the intruder's vertical rate, m/s, *climb positive* (up; NED's
   down-velocity is its negative), held through its CPA point: the intruder starts at the CPA
-  height minus rate x time to CPA (``intruder.horizon`` and ``intruder.vertical_offset_m`` of
-  the card are then the *start* offset) and a ``climb`` segment at ``at_s = 0`` moves its
-  altitude command at |rate| to the height it reaches at the run's end (CPA height + rate x
-  ``thresholds.run_after_cpa_s``), so the commanded path is one straight line through the CPA
-  point. A rate of 0 writes no segment. Needs ``ownship.altitude_m``, ``vertical_miss_m`` and
+  height minus rate x (T - L), T the time to CPA and L its platform's climb lag
+  (:data:`CLIMB_LAG_S`; ``intruder.horizon`` and ``intruder.vertical_offset_m`` of the card are
+  then the *start* offset) and a ``climb`` segment at ``at_s = 0`` moves its altitude command
+  at |rate| to the height it reaches at the run's end (CPA height + rate x
+  ``thresholds.run_after_cpa_s``): the airframe trails the command by L, so the flown path is
+  one straight line through the CPA point (after L s level at the start). A rate of 0 writes
+  no segment. Needs ``ownship.altitude_m``, ``vertical_miss_m`` and
   ``intruder.time_to_cpa_s`` drawn before it, and ``floor_m`` (and optionally ``ceiling_m``):
   heights above the site the whole path stays within. **The rule** (exact, so weights stay
   exact): the rate's distribution (and each proposal part) is its marginal *truncated* to the
   rates that keep the path in [floor, ceiling] given the drawn CPA height H = own altitude +
-  vertical miss, time to CPA T and time after CPA t_a: max((H - ceiling) / T, -(H - floor) /
-  t_a) <= rate <= min((H - floor) / T, (ceiling - H) / t_a). A truncated normal or uniform is
+  vertical miss, T' = T - L and time after CPA t_a: max((H - ceiling) / T', -(H - floor) /
+  t_a) <= rate <= min((H - floor) / T', (ceiling - H) / t_a). A truncated normal or uniform is
   again one (on the narrower support), so its density, normalised by the CDF, enters target
   and proposal alike. The file is refused if any draw could leave an empty truncation (every H
   must lie strictly inside (floor, ceiling)), if the rates exceed a drawn platform's climb or
   descent limit (:data:`aircraft.manoeuvres.LIMITS`) or if the floor is below its lowest
-  altitude. The airframe follows the commanded line with its altitude loop's lag, so its CPA
-  height differs from the drawn one by about rate x that lag (tested).
+  altitude, or a time to CPA is not longer than the lag.
 - ``manoeuvre`` (categorical: ``none``, ``turn``, ``blunder``) with ``manoeuvre_start_s``
   (s before the nominal CPA the segment fires, a time trigger ``at_s = T - start``, so both
   policies meet the same intruder), ``manoeuvre_heading_change_deg`` (turn: the new course
@@ -106,6 +106,11 @@ DERIVED = ("approach_angle_deg", "vertical_miss_m", "vertical_rate_mps", "manoeu
            *MANOEUVRE_PARAMETERS)
 RATE_NEEDS = ("ownship.altitude_m", "vertical_miss_m", "intruder.time_to_cpa_s")
 """The variables the vertical rate's truncation depends on (drawn before it)."""
+CLIMB_LAG_S = {"multirotor": 1.0, "vtol": 2.5, "c172": 4.0}
+"""How long each intruder platform's height trails a ramped altitude command, s: the medians
+of ``python3 -m benchmarks.study_vertical_lag`` truth flights (multirotor 1.00 s, VTOL 2.50 s
+over 20 draws each, c172 4.00 s over 10), measured without a lead. A drawn vertical rate's
+path starts rate x lag nearer its CPA height, so that the flown path meets the CPA point."""
 OVERTAKE_BELOW_DEG = 10.0
 """Approach angles below this are overtakes (the card's crossing range starts here), deg."""
 HEAD_ON_ABOVE_DEG = 170.0
@@ -200,6 +205,13 @@ class Variable:
     floor_m: float = -math.inf
     ceiling_m: float = math.inf
     after_cpa_s: float = 0.0
+    # vertical_rate_mps only: (platform, climb lag s) pairs and the platform when not drawn
+    lags_s: tuple[tuple[str, float], ...] = ()
+    platform: str = ""
+
+    def lead_s(self, draw: Mapping[str, float | str]) -> float:
+        """The climb lag L of the draw's intruder platform, s (0 for a platform without one)."""
+        return dict(self.lags_s).get(str(draw.get("intruder.platform", self.platform)), 0.0)
 
     @property
     def categorical(self) -> bool:
@@ -210,13 +222,14 @@ class Variable:
         """(low, high) of the values the draw's earlier values allow; (-inf, inf) but for the rate.
 
         For ``vertical_rate_mps`` (m/s, climb positive) the rates whose straight path through
-        the CPA point stays within [floor_m, ceiling_m] from the start (T before CPA) to the
-        run's end (``after_cpa_s`` after it): see the module docstring.
+        the CPA point stays within [floor_m, ceiling_m] from the start (T - L before CPA at the
+        rate, after L level) to the run's end (``after_cpa_s`` after it): see the module
+        docstring.
         """
         if self.name != "vertical_rate_mps":
             return -math.inf, math.inf
         h_cpa = float(draw["ownship.altitude_m"]) + float(draw["vertical_miss_m"])
-        t_cpa = float(draw["intruder.time_to_cpa_s"])
+        t_cpa = float(draw["intruder.time_to_cpa_s"]) - self.lead_s(draw)
         lo = (h_cpa - self.ceiling_m) / t_cpa
         hi = (h_cpa - self.floor_m) / t_cpa
         if self.after_cpa_s > 0.0:
@@ -386,7 +399,7 @@ class EncounterModel:
     def _vertical_path(self, draw: Mapping[str, float | str], data: dict[str, Any]) -> dict[str, Any]:
         """Write the start offset of the vertical rate's path into ``data``; its climb segment.
 
-        Start height = CPA height - rate x T, its offset from the ownship to 1e-6 m, kept at or
+        Start height = CPA height - rate x (T - L), its offset from the ownship to 1e-6 m, kept at or
         above the floor (a rounding below it is taken up so that the card's own check of the
         start never fails);
         the climb goes on to the height at the run's end. {} for a rate of 0.
@@ -395,7 +408,7 @@ class EncounterModel:
         rate = float(draw["vertical_rate_mps"])
         own = float(draw["ownship.altitude_m"])
         h_cpa = own + float(draw["vertical_miss_m"])
-        t_cpa = float(draw["intruder.time_to_cpa_s"])
+        t_cpa = float(draw["intruder.time_to_cpa_s"]) - v.lead_s(draw)
         start = min(max(h_cpa - rate * t_cpa, v.floor_m), v.ceiling_m)
         offset = round(start - own, 6)
         while own + offset < v.floor_m:  # the card's start height: own + offset, as a float
@@ -682,10 +695,17 @@ def check_path_rules(model: EncounterModel) -> EncounterModel:
         v = names["vertical_rate_mps"]
         key = f"variable[{index[v.name]}]"
         after = float(model.card.get("thresholds", {}).get("run_after_cpa_s", 10.0))
-        v = dataclasses.replace(v, after_cpa_s=after)
+        default_platform = str(model.card.get("intruder", {}).get("platform", "multirotor"))
+        v = dataclasses.replace(v, after_cpa_s=after, lags_s=tuple(CLIMB_LAG_S.items()),
+                                platform=default_platform)
         own_lo, own_hi = _support(names["ownship.altitude_m"], fixed)
         dz_lo, dz_hi = _support(names["vertical_miss_m"], fixed)
         t_lo, t_hi = _support(names["intruder.time_to_cpa_s"], fixed)
+        leads = [CLIMB_LAG_S.get(p, 0.0) for p in _platforms(model)]
+        if t_lo <= max(leads):
+            raise CardError(src, key, f"times to CPA from {t_lo:g} s: the path needs more than "
+                                      f"the platform's climb lag {max(leads):g} s")
+        t_lo, t_hi = t_lo - max(leads), t_hi - min(leads)  # T - L over the support
         h_lo, h_hi = own_lo + dz_lo, own_hi + dz_hi
         for p in platforms:
             lim = LIMITS[p]

@@ -12,6 +12,7 @@ import pytest
 
 from encounters.campaign import importance as imp
 from encounters.campaign.encounter_model import (
+    CLIMB_LAG_S,
     Marginal,
     builtin_model_ids,
     card_toml,
@@ -79,8 +80,11 @@ def test_every_drawn_card_is_valid_and_round_trips():
         card = card_from_mapping(data, "<test>")
         assert tomllib.loads(card_toml(data, "header")) == data
         assert card.intruder.miss_distance_m == s.draw["intruder.miss_distance_m"]
-        # the card's offset is the start's: the vertical miss at CPA minus rate x time to CPA
-        dz = s.draw["vertical_miss_m"] - s.draw["vertical_rate_mps"] * s.draw["intruder.time_to_cpa_s"]
+        # the card's offset is the start's: the vertical miss at CPA minus rate x (time to CPA
+        # less the platform's climb lag)
+        lag = CLIMB_LAG_S[str(s.draw["intruder.platform"])]
+        t_ramp = s.draw["intruder.time_to_cpa_s"] - lag
+        dz = s.draw["vertical_miss_m"] - s.draw["vertical_rate_mps"] * t_ramp
         assert card.intruder.vertical_offset_m == pytest.approx(abs(dz), abs=1e-6)
         assert card.intruder.horizon == ("above" if dz >= 0 else "below")
         geometries.add(card.intruder.geometry)

@@ -15,6 +15,7 @@ from scipy import integrate, stats
 
 from encounters.campaign import importance as imp
 from encounters.campaign.encounter_model import (
+    CLIMB_LAG_S,
     Marginal,
     Variable,
     card_toml,
@@ -79,10 +80,12 @@ def test_every_drawn_start_and_end_stays_in_the_band(model, proposal, floor, cei
         data = m.card_mapping(s.draw, s.card_id, s.seed)
         start, end = _start_and_end(data)
         assert floor <= start <= ceiling and floor <= end <= ceiling
-        # the start lies on the straight line through the CPA point at the drawn rate
+        # the start lies on the straight line through the CPA point at the drawn rate, less
+        # the platform's climb lag (the airframe flies level that long before it follows)
         h_cpa = s.draw["ownship.altitude_m"] + s.draw["vertical_miss_m"]
         rate, t_cpa = s.draw["vertical_rate_mps"], s.draw["intruder.time_to_cpa_s"]
-        assert start == pytest.approx(h_cpa - rate * t_cpa, abs=1e-6)
+        lag = CLIMB_LAG_S[str(s.draw["intruder.platform"])]
+        assert start == pytest.approx(h_cpa - rate * (t_cpa - lag), abs=1e-6)
         rates.append(rate)
         if k < 40:  # the card loader accepts them (segments inside the platform's limits)
             card_from_mapping(data, "<test>")
@@ -130,8 +133,8 @@ def test_model_log_density_carries_the_truncated_normaliser():
 
 
 def test_a_drawn_card_with_a_climb_and_a_turn_validates_and_flies():
-    """One short truth flight: the intruder climbs at the drawn rate along the line through its
-    CPA point (within its altitude loop's lag) and turns onto the drawn course."""
+    """One short truth flight: the intruder climbs at the drawn rate through its drawn CPA point
+    (the cards lead its altitude loop's lag) and turns onto the drawn course."""
     from encounters.core.geometry import intruder_course_rad
     from encounters.core.loop import run_encounter
 
@@ -154,8 +157,7 @@ def test_a_drawn_card_with_a_climb_and_a_turn_validates_and_flies():
     i_cpa = int(np.argmin(abs(t - 30.0)))
     steady = (t > 5.0) & (t < 30.0)
     assert np.all(abs(vz[steady] - rate) < 0.05)
-    lag = (h_cpa - h[i_cpa]) / rate  # the altitude loop's lag behind the commanded line, s
-    assert 0.0 < lag < 1.5
+    assert abs(h[i_cpa] - h_cpa) < 0.3  # without the lead: 1 s x rate below it
     turn = data["intruder"]["manoeuvre"][1]
     assert turn["at_s"] == pytest.approx(30.0 - s.draw["manoeuvre_start_s"], abs=1e-3)
     course0 = math.degrees(intruder_course_rad(card))
