@@ -8,7 +8,8 @@ path) has three parts (and an optional fourth):
 - ``[card]``: fixed card values under every drawn card (any card table or key except ``id``
   and ``randomise``), e.g. the site, the perception mode and the thresholds;
 - ``[[variable]]``: the random variables, drawn independently in file order (a variable may
-  depend on one categorical variable drawn before it through ``given``). Each has ``name``
+  depend on one categorical variable drawn before it through ``given``; the vertical rate's
+  support also depends on the CPA height and time drawn before it, see below). Each has ``name``
   (a card key such as ``intruder.speed_mps`` or one of :data:`DERIVED`), ``reason`` (why
   these numbers) and a distribution: ``kind = "uniform"`` (``low``, ``high``), ``"normal"``
   (``mean``, ``std``, ``low``, ``high``: a normal *truncated* to [low, high], so that its
