@@ -451,6 +451,7 @@ class _PtyRelay:
         with contextlib.suppress(termios.error):
             make_raw(master_fd)  # a pty master is raw already; the slave is the caller's
         self._stop = threading.Event()
+        self._pty_lock = threading.Lock()  # _to_pty, bytes_in and writes to the master
         self._to_pty = bytearray()
         self._to_sock = bytearray()
         self.bytes_out = 0  # autopilot -> adapter
@@ -501,25 +502,49 @@ class _PtyRelay:
                 return
             except OSError:  # e.g. a refusal reported for an earlier send: nothing to read
                 return
-            if len(self._to_pty) + len(data) > self.MAX_BACKLOG:
-                self.bytes_dropped += len(data)  # the autopilot reads nothing at all
-                continue
-            self._to_pty += data
+            with self._pty_lock:
+                if len(self._to_pty) + len(data) > self.MAX_BACKLOG:
+                    self.bytes_dropped += len(data)  # the autopilot reads nothing at all
+                    continue
+                self._to_pty += data
 
     def _write_master(self) -> bool:
         """Write queued adapter bytes to the pty (as much as it takes); False once it is gone."""
-        while self._to_pty:
-            try:
-                n = os.write(self._master, self._to_pty)
-            except BlockingIOError:
-                return True
-            except OSError:
-                return False
-            if n <= 0:
-                return True
-            self.bytes_in += n
-            del self._to_pty[:n]
+        with self._pty_lock:
+            while self._to_pty:
+                try:
+                    n = os.write(self._master, self._to_pty)
+                except BlockingIOError:
+                    return True
+                except OSError:
+                    return False
+                if n <= 0:
+                    return True
+                self.bytes_in += n
+                del self._to_pty[:n]
         return True
+
+    def write_direct(self, data: bytes) -> None:
+        """Write adapter bytes to the pty from the caller's thread, in order with the relayed ones.
+
+        The lockstep SITL's deliveries (:mod:`sitl.lockstep.ownship`): one system call instead
+        of DroneKit's writer thread, a loopback datagram and this relay's thread. What the pty
+        does not take at once (or what would overtake bytes still queued) is queued for the
+        relay's thread, which writes it when the pty is writable (within its 0.1 s select).
+        Counted in ``bytes_in`` as written.
+        """
+        with self._pty_lock:
+            if not self._to_pty:
+                try:
+                    n = max(os.write(self._master, data), 0)
+                except BlockingIOError:
+                    n = 0
+                except OSError:  # the autopilot is gone: as a relayed write, nothing to do
+                    return
+                self.bytes_in += n
+                data = data[n:]
+            if data:
+                self._to_pty += data
 
     def _run(self) -> None:
         alive = True

@@ -125,6 +125,21 @@ def _tty_inq(fd: int) -> int:
     except OSError:
         return -1
 
+class _PtyWriter:
+    """pymavlink's writer (``MAVLink.file``) in lockstep: packets into SITL's pty at once.
+
+    Each packet is written by the sending thread through the relay
+    (:meth:`sitl.ardupilot.process._PtyRelay.write_direct`), in order with anything the relay
+    still holds, and counted in the relay's ``bytes_in`` as before.
+    """
+
+    def __init__(self, relay: object) -> None:
+        self._relay = relay
+
+    def write(self, buf: bytes | bytearray) -> None:
+        self._relay.write_direct(bytes(buf))  # type: ignore[attr-defined]
+
+
 PROJECT_PARAMS = Path(__file__).resolve().with_name("x6-lockstep.parm")
 """The project's parameter file for the X6 (applied after ArduPilot's copter + hexa defaults)."""
 
@@ -263,6 +278,7 @@ class ArduPilotLockstepOwnship(SitlOwnshipBase):
         """Bytes that reached SITL's serial port during a lockstep delivery besides the message
         delivered (0 in a repeatable run: other traffic arrives at wall-clock frames)."""
         self.late_deliveries = 0
+        self._mav_file: tuple[object, object] | None = None
         """Messages that had not reached SITL's serial input within DELIVER_WALL_S (0 in a
         repeatable run)."""
 
@@ -319,6 +335,7 @@ class ArduPilotLockstepOwnship(SitlOwnshipBase):
         # a slow first run of a process leaves hundreds in DroneKit's queue) reaches SITL
         # now, while the free run still answers frames; none may trickle into the lockstep
         self.link_quiet = self._quiesce_link(QUIESCE_WALL_S)
+        self._write_direct_to_pty()
         physics.stop_free_run()
         self.boot_done_s = physics.time_s
         # lockstep from a fixed physics time on: mode, arm, take-off at fixed frames
@@ -350,6 +367,23 @@ class ArduPilotLockstepOwnship(SitlOwnshipBase):
                                    f"take-off to {height_m:g} m: not within "
                                    f"{self.config.timeouts.takeoff_ap_s:g} s" + self._recent_text())
             self._step_for(CHECK_PERIOD_S)
+
+    def _write_direct_to_pty(self) -> None:
+        """From now on the adapter's packets go straight into SITL's pty (netns isolation).
+
+        pymavlink's writer of the link (``MAVLink.file``: DroneKit's queue for its writer
+        thread, or the UDP port) is replaced by :class:`_PtyWriter`, so a delivery is one
+        system call in the sending thread instead of three thread hand-offs (DroneKit's
+        writer thread, a loopback datagram, the relay's thread): the same bytes, in the same
+        order, reaching SITL at the same frame. Restored before the link closes.
+        """
+        relay = self._relay()
+        vehicle = self.adapter.vehicle if self.adapter is not None else None
+        mav = getattr(getattr(getattr(vehicle, "_handler", None), "master", None), "mav", None)
+        if relay is None or mav is None or not hasattr(relay, "write_direct"):
+            return  # loopback isolation: DroneKit's own path
+        self._mav_file = (mav, mav.file)
+        mav.file = _PtyWriter(relay)
 
     def _milestone(self) -> None:
         assert self.physics is not None
@@ -717,7 +751,14 @@ class ArduPilotLockstepOwnship(SitlOwnshipBase):
         return None if self.physics is None else self.physics.time_s
 
     def _before_link_closes(self, adapter: DroneKitAdapter | None) -> None:
-        """Let the physics run free (it answers while DroneKit closes: SITL not stuck mid-frame)."""
+        """Let the physics run free (it answers while DroneKit closes: SITL not stuck mid-frame).
+
+        DroneKit's own writer is put back first (see :meth:`_write_direct_to_pty`).
+        """
+        if self._mav_file is not None:
+            mav, file = self._mav_file
+            mav.file = file  # type: ignore[attr-defined]
+            self._mav_file = None
         if self.physics is not None:
             with contextlib.suppress(LockstepError):
                 self.physics.start_free_run()

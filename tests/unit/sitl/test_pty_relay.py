@@ -149,3 +149,76 @@ def test_relay_carries_megabytes_both_ways_unchanged_with_slow_readers() -> None
     assert stats["relay_bytes_out"] == len(out_data) and stats["relay_bytes_in"] == len(in_data)
     # a burst goes in large datagrams, not one per read
     assert stats["relay_datagrams_out"] < len(out_data) / 1000
+
+
+def _taken(relay: _PtyRelay) -> int:
+    """Bytes the relay has written to the pty or holds for it."""
+    with relay._pty_lock:
+        return relay.bytes_in + len(relay._to_pty)
+
+
+def test_direct_writes_keep_order_with_relayed_bytes_through_a_full_pty() -> None:
+    """write_direct (the lockstep's deliveries, from the caller's thread) and relayed datagrams
+    reach the autopilot in the order they were handed over, nothing lost, also while the pty
+    is full (the autopilot not reading: what the pty does not take is queued for the relay's
+    thread, and later direct writes queue behind it)."""
+    master, slave = os.openpty()
+    make_raw(slave)
+    adapter = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    adapter.bind(("127.0.0.1", 0))
+    relay = _PtyRelay(master, adapter.getsockname()[1])
+    adapter.connect(("127.0.0.1", relay.local_port))
+    try:
+        data = _payload(600_000, 5)
+        chunks = [data[i:i + 1500] for i in range(0, len(data), 1500)]
+        sent = bytearray()
+        for k, chunk in enumerate(chunks):
+            if k % 50 == 7:  # now and then a datagram, once the relay has taken it
+                want = _taken(relay) + len(chunk)
+                adapter.send(chunk)
+                deadline = time.monotonic() + 5.0
+                while _taken(relay) < want and time.monotonic() < deadline:
+                    time.sleep(0.001)
+                assert _taken(relay) == want
+            else:
+                relay.write_direct(chunk)
+            sent += chunk
+        assert relay._to_pty  # the pty filled up: some bytes wait for the relay's thread
+        got = bytearray()
+        deadline = time.monotonic() + 20.0
+        while len(got) < len(sent) and time.monotonic() < deadline:
+            if select.select([slave], [], [], 0.5)[0]:
+                got += os.read(slave, 65536)
+        assert bytes(got) == bytes(sent)
+        stats = relay.stats()
+        assert stats["relay_bytes_in"] == len(sent) and stats["relay_bytes_dropped"] == 0
+    finally:
+        relay.close()
+        adapter.close()
+        for fd in (master, slave):
+            os.close(fd)
+
+
+def test_a_direct_write_never_overtakes_bytes_the_relay_still_holds() -> None:
+    """With bytes still queued for the pty (the relay's thread not yet at them), a direct write
+    queues behind them even though the pty has room: the autopilot reads both in order."""
+    master, slave = os.openpty()
+    make_raw(slave)
+    relay = _PtyRelay(master, 9)  # the UDP side is not used here
+    try:
+        relay._stop.set()
+        relay._thread.join(timeout=5)  # the relay's thread stopped: nothing flushes the queue
+        with relay._pty_lock:
+            relay._to_pty += b"relayed;"
+        relay.write_direct(b"direct;")
+        assert not select.select([slave], [], [], 0.05)[0]  # nothing written ahead of the queue
+        assert relay._write_master()
+        time.sleep(0.05)
+        assert os.read(slave, 100) == b"relayed;direct;"
+        assert relay.bytes_in == len(b"relayed;direct;")
+        relay.write_direct(b"now")  # an empty queue: written at once
+        assert select.select([slave], [], [], 1.0)[0] and os.read(slave, 100) == b"now"
+    finally:
+        relay._sock.close()
+        for fd in (master, slave):
+            os.close(fd)
