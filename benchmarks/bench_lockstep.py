@@ -1,25 +1,50 @@
 """Lockstep SITL real-time factor (truth and rendered perception) beside free-running SITL.
 
-Needs ``VISAFE_ARDUCOPTER`` (else the rows say n/a). Both autopilots fly E1 nominal, truth
-perception, one run each (``--quick`` and full run the same: a SITL boot costs ~20-40 s).
-The clock starts when ``reset`` returns (SITL booted, airborne, at the start point) and stops
-at ``close``: real-time factor = encounter seconds / wall seconds of the loop. The lockstep
-row also gives a CPU-bound factor, encounter seconds / (CPU seconds of this process + of the
-SITL process) in the same window: what a machine with a free core each would reach, since
-the wall figure on a shared machine is mostly the other jobs' share (load average noted).
-The free-running SITL runs at ``--speedup`` 10 (the CLI default); its factor cannot exceed
-the speed-up, and it follows SITL's clock, not the loop's.
+Needs ``VISAFE_ARDUCOPTER`` (else the rows say n/a). The clock starts when ``reset`` returns
+(SITL booted, airborne, at the start point) and stops at ``close``: real-time factor =
+encounter seconds / wall seconds of the loop; the CPU-bound factor is encounter seconds /
+(CPU seconds of this process + of the SITL process) in the same window: what a machine with
+a free core each would reach (the wall figure on a shared machine is partly the other jobs'
+share; load averages noted).
+
+- E1 nominal truth, FLIGHTS flights (3 with ``--quick``), each a process of its own
+  (``benchmarks/compare_lockstep_rtf.py --json``): the median real-time factor, with the
+  flights' range. With ``BENCH_BASELINE_TREE`` (another checkout, e.g. ``git worktree add
+  --detach /tmp/base COMMIT``; it may have the compiled build of its own sources in its
+  ``.compiled``) the same flights of that tree, alternated with this tree's, and the ratio of
+  the medians.
+- The per-frame budget: one more flight of this tree with the counters on
+  (``--timed``: ~1 us per frame of their own), CPU per 800 Hz frame of this process split
+  into the physics frame, the loop thread's receive and send system calls, the MAVLink
+  deliveries, the rest of the loop thread and the other threads (DroneKit, the pty relay),
+  SITL's own (all its threads), and the wall time per frame; against BUDGET_US, the
+  budget of both processes for 10x real time (they alternate in lockstep).
+- Not with ``--quick``: E1 ViSafe with rendered perception (lockstep) and the free-running
+  SITL (``--speedup`` 10, the CLI default: its factor cannot exceed the speed-up, and it
+  follows SITL's clock, not the loop's), one flight each.
 """
 
 from __future__ import annotations
 
+import json
 import os
+import statistics
+import subprocess
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
 from sitl.ownship import TICK_HZ, OwnshipOdometry, VelocitySetpoint
+
+FLIGHTS = 5
+"""E1 nominal truth flights per tree (3 with --quick)."""
+BUDGET_US = 125.0
+"""CPU per 800 Hz frame of both processes together for 10x real time, us."""
+INSTANCE = 21
+"""SITL instance of the flights (ports + 10 * instance)."""
+HERE = Path(__file__).resolve().parent
 
 
 def _cpu_s(pid: int | None) -> float:
@@ -99,22 +124,122 @@ def _fly(autopilot: str, instance: int, perception: str = "truth",
     return made[-1]
 
 
+def _flight(tree: Path, timed: bool = False) -> dict:
+    """One E1 nominal truth flight of a tree in a process of its own (compare_lockstep_rtf)."""
+    cmd = [sys.executable, str(HERE / "compare_lockstep_rtf.py"), str(INSTANCE), "--json"]
+    env = {**os.environ, "PYTHONPATH": str(tree)}
+    out = subprocess.run(cmd + (["--timed"] if timed else []), cwd=tree, env=env,
+                         capture_output=True, text=True, timeout=600)
+    lines = [ln for ln in out.stdout.splitlines() if ln.startswith("{")]
+    if out.returncode != 0 or not lines:
+        raise RuntimeError(f"lockstep flight of {tree} failed (exit {out.returncode}): "
+                           f"{out.stderr.strip().splitlines()[-1:] or out.stdout[-300:]}")
+    return json.loads(lines[-1])
+
+
+def _rtf(f: dict) -> float:
+    return f["sim_s"] / f["wall_s"]
+
+
+def _us(seconds: float, f: dict) -> float:
+    return seconds / f["frames"] * 1e6
+
+
+def _flights_rows(label: str, flights: list[dict]) -> list[dict]:
+    rtf = [_rtf(f) for f in flights]
+    bound = [f["sim_s"] / (f["cpu_s"] + f["sitl_cpu_s"]) for f in flights]
+    own = [_us(f["cpu_s"], f) for f in flights]
+    sitl = [_us(f["sitl_cpu_s"], f) for f in flights]
+    loads = [x for f in flights for x in f["load"]]
+    note = (f"{label} ({flights[0]['path']} physics path); median of {len(flights)} flights, "
+            f"range {min(rtf):.2f}-{max(rtf):.2f}; {flights[0]['sim_s']:.0f} s each; load "
+            f"{min(loads):.1f}-{max(loads):.1f}")
+    return [
+        {"benchmark": f"lockstep SITL E1 nominal truth, real-time factor, {label}",
+         "value": statistics.median(rtf), "unit": "x real time", "note": note},
+        {"benchmark": f"lockstep SITL E1 nominal truth, CPU-bound factor, {label}",
+         "value": statistics.median(bound), "unit": "x real time",
+         "note": f"range {min(bound):.2f}-{max(bound):.2f}"},
+        {"benchmark": f"lockstep CPU per frame, this process, {label}",
+         "value": statistics.median(own), "unit": "us/frame",
+         "note": f"range {min(own):.1f}-{max(own):.1f}; 800 Hz frames"},
+        {"benchmark": f"lockstep CPU per frame, SITL, {label}",
+         "value": statistics.median(sitl), "unit": "us/frame",
+         "note": f"range {min(sitl):.1f}-{max(sitl):.1f}; ArduCopter, all threads"},
+    ]
+
+
+def _budget_rows(f: dict) -> list[dict]:
+    """The per-frame budget of one timed flight (see the module docstring)."""
+    recv_ns, frame_ns, send_ns = f["physics_ns"]
+    n_deliv, deliv_ns = f["deliveries"]
+    main = _us(f["main_s"], f)
+    frame, syscalls, deliv = _us(frame_ns * 1e-9, f), _us((recv_ns + send_ns) * 1e-9, f), \
+        _us(deliv_ns * 1e-9, f)
+    rest = main - frame - syscalls - deliv
+    others = {k: _us(v, f) for k, v in f["threads_s"].items() if k != "MainThread"}
+    mav = sum(v for k, v in others.items() if "mavlink" in k or "relay" in k)
+    other = sum(others.values()) - mav
+    own = _us(f["cpu_s"], f)
+    sitl = _us(f["sitl_cpu_s"], f)
+    sitl_threads = ", ".join(f"{k} {_us(v, f):.1f}" for k, v in
+                             sorted(f["sitl_threads_s"].items(), key=lambda kv: -kv[1]) if v)
+    wall = _us(f["wall_s"], f)
+    both = own + sitl
+    verdict = "within" if both <= BUDGET_US else "over"
+    per = (f"{deliv_ns / n_deliv / 1e3:.0f} us each" if n_deliv else "none")
+    note0 = f"timed flight ({f['path']}), {_rtf(f):.2f}x real time, load {f['load'][0]:.1f}"
+    row = "lockstep budget per frame: "
+    return [
+        {"benchmark": row + "physics frame (handle_datagram)", "value": frame,
+         "unit": "us/frame", "note": f"{note0}; servo parse, X6 JSBSim step, JSON reply"},
+        {"benchmark": row + "receive + send system calls (loop thread)", "value": syscalls,
+         "unit": "us/frame", "note": f"recvfrom {_us(recv_ns * 1e-9, f):.1f} (kernel work, "
+                                      f"blocking and waking), sendto {_us(send_ns * 1e-9, f):.1f}"},
+        {"benchmark": row + "MAVLink deliveries (loop thread)", "value": deliv, "unit": "us/frame",
+         "note": f"{n_deliv} setpoints, {per}: wait for SITL's next frame, encode, write to "
+                 "SITL's pty, wait until it is in SITL's input"},
+        {"benchmark": row + "rest of the loop thread", "value": rest, "unit": "us/frame",
+         "note": "encounter loop (compiled), intruder JSBSim, odometry, frame stepping, counters"},
+        {"benchmark": row + "MAVLink threads (DroneKit reader + writer, pty relay)", "value": mav,
+         "unit": "us/frame", "note": ", ".join(f"{k} {v:.1f}" for k, v in others.items()
+                                                if v and ("mavlink" in k or "relay" in k))
+                                      + (f"; other threads {other:.1f}" if other else "")},
+        {"benchmark": row + "this process in all", "value": own, "unit": "us/frame",
+         "note": f"loop thread {main:.1f} + other threads {sum(others.values()):.1f}"},
+        {"benchmark": row + "SITL (ArduCopter, all threads)", "value": sitl, "unit": "us/frame",
+         "note": sitl_threads or "per-thread CPU not readable"},
+        {"benchmark": row + "both processes", "value": both, "unit": "us/frame",
+         "note": f"budget for 10x: {BUDGET_US:g} us: {verdict} it"},
+        {"benchmark": row + "wall time", "value": wall, "unit": "us/frame",
+         "note": f"of which waits and hand-offs (wall - CPU of both) {wall - both:.1f}; "
+                 f"10x needs <= {BUDGET_US:g}"},
+    ]
+
+
 def run(quick: bool) -> list[dict]:
-    del quick  # one run each either way
     if not os.environ.get("VISAFE_ARDUCOPTER"):
         return [{"benchmark": "lockstep SITL E1 real-time factor", "value": "n/a", "unit": "",
                  "note": "VISAFE_ARDUCOPTER not set"}]
-    rows = []
-    load0 = os.getloadavg()[0]
-    lock = _fly("ardupilot-lockstep", 21)
-    load1 = os.getloadavg()[0]
-    cpu = lock.cpu_s + lock.sitl_cpu_s
-    rows.append({"benchmark": "lockstep SITL E1 nominal truth, real-time factor",
-                 "value": lock.sim_s / lock.wall_s, "unit": "x real time",
-                 "note": f"{lock.sim_s:.0f} s in {lock.wall_s:.1f} s wall, load {load0:.1f}-{load1:.1f}"})
-    rows.append({"benchmark": "lockstep SITL E1 nominal truth, CPU-bound factor",
-                 "value": lock.sim_s / cpu if cpu > 0 else float("nan"), "unit": "x real time",
-                 "note": f"CPU: loop+physics {lock.cpu_s:.1f} s, SITL {lock.sitl_cpu_s:.1f} s"})
+    this = HERE.parent
+    base = os.environ.get("BENCH_BASELINE_TREE")
+    n = 3 if quick else FLIGHTS
+    ours: list[dict] = []
+    theirs: list[dict] = []
+    for _ in range(n):  # alternated: the host's speed drifts
+        if base:
+            theirs.append(_flight(Path(base)))
+        ours.append(_flight(this))
+    rows = _flights_rows("this tree", ours)
+    if base:
+        rows += _flights_rows(f"baseline {base}", theirs)
+        rows.append({"benchmark": "lockstep real-time factor, this tree vs baseline",
+                     "value": statistics.median(_rtf(f) for f in ours)
+                     / statistics.median(_rtf(f) for f in theirs), "unit": "x",
+                     "note": f"ratio of the medians, {n} flights each, alternated in this run"})
+    rows += _budget_rows(_flight(this, timed=True))
+    if quick:
+        return rows
     rend = _fly("ardupilot-lockstep", 23, perception="rendered", policy="visafe")
     load_r = os.getloadavg()[0]
     rows.append({"benchmark": "lockstep SITL E1 visafe rendered (2 cameras at 8 Hz), "

@@ -278,6 +278,10 @@ class ArduPilotLockstepOwnship(SitlOwnshipBase):
         """Bytes that reached SITL's serial port during a lockstep delivery besides the message
         delivered (0 in a repeatable run: other traffic arrives at wall-clock frames)."""
         self.late_deliveries = 0
+        self.deliveries = 0
+        """MAVLink messages delivered at a chosen frame (set-up commands, targets, setpoints)."""
+        self.delivery_cpu_ns = 0
+        """Thread CPU time of those deliveries, ns (waiting for SITL, encoding, writing)."""
         self._mav_file: tuple[object, object] | None = None
         """Messages that had not reached SITL's serial input within DELIVER_WALL_S (0 in a
         repeatable run)."""
@@ -636,8 +640,10 @@ class ArduPilotLockstepOwnship(SitlOwnshipBase):
         output queue has drained (plus 0.5 ms for its writer thread). SITL then reads them
         when the next frame is answered. Bytes beyond nbytes that the relay wrote meanwhile
         (traffic from elsewhere in the adapter, reaching SITL at a wall-clock frame) are
-        counted in ``stray_bytes``: such a run may not repeat.
+        counted in ``stray_bytes``: such a run may not repeat. The thread CPU time of each
+        delivery is added to ``delivery_cpu_ns``.
         """
+        cpu0 = time.thread_time_ns()
         physics = self.physics
         on_time = True
         if physics is not None:
@@ -678,6 +684,8 @@ class ArduPilotLockstepOwnship(SitlOwnshipBase):
             self.late_deliveries += 1
             _LOG.warning("lockstep: a message did not reach SITL within %g s (wall): this run may "
                          "not repeat another bit for bit", DELIVER_WALL_S)
+        self.deliveries += 1
+        self.delivery_cpu_ns += time.thread_time_ns() - cpu0
 
     def _send(self, setpoint: VelocitySetpoint) -> None:
         adapter = self.adapter

@@ -218,6 +218,16 @@ class LockstepPhysics:
         self.pwm_us: tuple[int, ...] = ()
         """The latest servo outputs, us."""
         self._airborne_state: tuple[float, ...] | None = None
+        self.frame_timing = False
+        """Measure serve_one's thread CPU time (benchmarks): three clock reads per datagram,
+        ~1 us, into recv_cpu_ns, frame_cpu_ns and send_cpu_ns."""
+        self.recv_cpu_ns = 0
+        """Thread CPU in the receive system call while frame_timing, ns (kernel work and the
+        context switches of a blocking receive; the wait itself costs no CPU)."""
+        self.frame_cpu_ns = 0
+        """Thread CPU in handle_datagram while frame_timing, ns (the physics frame)."""
+        self.send_cpu_ns = 0
+        """Thread CPU in the reply's send system call while frame_timing, ns."""
         self._reset_vehicle()
 
     # ------------------------------------------------------------------ state
@@ -373,6 +383,8 @@ class LockstepPhysics:
         sock = self._sock
         if sock is None:
             raise LockstepError("no socket attached")
+        if self.frame_timing:
+            return self._serve_one_timed(sock)
         try:
             data, addr = sock.recvfrom(512)
         except (BlockingIOError, TimeoutError):
@@ -383,6 +395,28 @@ class LockstepPhysics:
         reply = self.handle_datagram(data)
         if reply is not None:
             sock.sendto(reply, addr)
+        return self.frames != before
+
+    def _serve_one_timed(self, sock: socket.socket) -> bool:
+        """serve_one with its thread CPU time split into receive, frame and send."""
+        t0 = time.thread_time_ns()
+        try:
+            data, addr = sock.recvfrom(512)
+        except (BlockingIOError, TimeoutError):
+            self.recv_cpu_ns += time.thread_time_ns() - t0
+            return False
+        except OSError as err:
+            raise LockstepError(f"lockstep socket failed: {err}") from err
+        t1 = time.thread_time_ns()
+        before = self.frames
+        reply = self.handle_datagram(data)
+        t2 = time.thread_time_ns()
+        if reply is not None:
+            sock.sendto(reply, addr)
+        t3 = time.thread_time_ns()
+        self.recv_cpu_ns += t1 - t0
+        self.frame_cpu_ns += t2 - t1
+        self.send_cpu_ns += t3 - t2
         return self.frames != before
 
     def wait_sitl_waiting(self, timeout_s: float = 2.0) -> bool:

@@ -422,3 +422,27 @@ def test_a_resent_frame_does_not_count_as_sitl_waiting(
     double.send_frame([1000] * 6)  # SITL now waits on the next frame
     assert physics.wait_sitl_waiting(1.0)
     assert physics.serve_one() and physics.frames == 6
+
+
+def test_frame_timing_answers_the_same_and_counts_cpu() -> None:
+    """serve_one with frame_timing (the benchmarks' per-frame split) answers every frame as
+    without it, and its three thread-CPU counters grow with the frames it served."""
+    accepted = []
+    for timing in (False, True):
+        physics = LockstepPhysics(NARDO, CALM, np.array([100.0, -50.0, 0.0]), 0.5)
+        physics.attach(open_physics_socket(0))
+        physics.frame_timing = timing
+        double = SitlJsonTestDouble(port=physics._sock.getsockname()[1])  # type: ignore[union-attr]
+        try:
+            assert _exchange(physics, double, [1900] * 6, 600) == 600
+            accepted.append(double.accepted)
+            counters = (physics.recv_cpu_ns, physics.frame_cpu_ns, physics.send_cpu_ns)
+            if timing:
+                assert all(c > 0 for c in counters)
+                assert physics.frame_cpu_ns / 600 < 1e6  # per frame: microseconds, not more
+            else:
+                assert counters == (0, 0, 0)
+        finally:
+            double.close()
+            physics.close()
+    assert accepted[0] == accepted[1] and not physics.grounded
