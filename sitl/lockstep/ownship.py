@@ -126,18 +126,75 @@ def _tty_inq(fd: int) -> int:
         return -1
 
 class _PtyWriter:
-    """pymavlink's writer (``MAVLink.file``) in lockstep: packets into SITL's pty at once.
+    """pymavlink's writer (``MAVLink.file``) in lockstep: packets straight into SITL's pty.
 
-    Each packet is written by the sending thread through the relay
+    Each packet is written by the writing thread through the relay
     (:meth:`sitl.ardupilot.process._PtyRelay.write_direct`), in order with anything the relay
-    still holds, and counted in the relay's ``bytes_in`` as before.
+    still holds, and counted in the relay's ``bytes_in`` as before. While ``held`` (a
+    delivery encoding its message), packets are kept in ``pending`` instead, for the
+    delivery to write at its frame.
     """
 
     def __init__(self, relay: object) -> None:
-        self._relay = relay
+        self.relay = relay
+        self.held = False
+        self.pending = bytearray()
 
     def write(self, buf: bytes | bytearray) -> None:
-        self._relay.write_direct(bytes(buf))  # type: ignore[attr-defined]
+        if self.held:
+            self.pending += buf
+        else:
+            self.relay.write_direct(bytes(buf))  # type: ignore[attr-defined]
+
+
+class _FrameDelivery:
+    """Bytes for SITL written by the physics after it stepped a frame, before answering it.
+
+    Called once (:attr:`sitl.lockstep.physics.LockstepPhysics.before_reply`): writes the
+    bytes into SITL's pty, then waits (DELIVER_WALL_S at most) until SITL's serial input
+    holds them; counts a late delivery and bytes beyond them (other traffic written
+    meanwhile) on the ownship, and its own thread CPU in the ownship's ``delivery_cpu_ns``.
+    """
+
+    def __init__(self, ownship: ArduPilotLockstepOwnship, relay: object, data: bytes) -> None:
+        self.ownship = ownship
+        self.relay = relay
+        self.data = data
+
+    def __call__(self) -> None:
+        cpu0 = time.thread_time_ns()
+        own, relay, data = self.ownship, self.relay, self.data
+        slave = own._pty_slave()
+        on_time = False
+        try:
+            queued_before = _tty_inq(slave) if slave is not None else 0
+            relayed_before = int(getattr(relay, "bytes_in", 0))
+            relay.write_direct(data)  # type: ignore[attr-defined]
+            deadline = time.monotonic() + DELIVER_WALL_S
+
+            def arrived() -> bool:
+                relayed = int(getattr(relay, "bytes_in", 0)) - relayed_before
+                if relayed < len(data) or getattr(relay, "_to_pty", b""):
+                    return False
+                return slave is None or _tty_inq(slave) >= queued_before + relayed
+
+            if not arrived() and slave is not None and queued_before == 0:
+                select.select([slave], [], [], DELIVER_WALL_S)  # readable: (some) bytes are in
+            while not arrived() and time.monotonic() < deadline:
+                time.sleep(0.00002)
+            on_time = arrived()
+            extra = int(getattr(relay, "bytes_in", 0)) - relayed_before - len(data)
+            if extra > 0:
+                own.stray_bytes += extra
+                _LOG.warning("lockstep: %d byte(s) besides the message reached SITL during its "
+                             "delivery: this run may not repeat another bit for bit", extra)
+        except (OSError, ValueError) as err:  # the pty is gone: SITL's end shows as a fault
+            _LOG.warning("lockstep: delivery failed: %s", err)
+        if not on_time:
+            own.late_deliveries += 1
+            _LOG.warning("lockstep: a message did not reach SITL within %g s (wall): this run may "
+                         "not repeat another bit for bit", DELIVER_WALL_S)
+        own.delivery_cpu_ns += time.thread_time_ns() - cpu0
 
 
 PROJECT_PARAMS = Path(__file__).resolve().with_name("x6-lockstep.parm")
@@ -283,6 +340,7 @@ class ArduPilotLockstepOwnship(SitlOwnshipBase):
         self.delivery_cpu_ns = 0
         """Thread CPU time of those deliveries, ns (waiting for SITL, encoding, writing)."""
         self._mav_file: tuple[object, object] | None = None
+        self._pty_writer: _PtyWriter | None = None
         """Messages that had not reached SITL's serial input within DELIVER_WALL_S (0 in a
         repeatable run)."""
 
@@ -387,7 +445,7 @@ class ArduPilotLockstepOwnship(SitlOwnshipBase):
         if relay is None or mav is None or not hasattr(relay, "write_direct"):
             return  # loopback isolation: DroneKit's own path
         self._mav_file = (mav, mav.file)
-        mav.file = _PtyWriter(relay)
+        self._pty_writer = mav.file = _PtyWriter(relay)
 
     def _milestone(self) -> None:
         assert self.physics is not None
@@ -640,11 +698,19 @@ class ArduPilotLockstepOwnship(SitlOwnshipBase):
         output queue has drained (plus 0.5 ms for its writer thread). SITL then reads them
         when the next frame is answered. Bytes beyond nbytes that the relay wrote meanwhile
         (traffic from elsewhere in the adapter, reaching SITL at a wall-clock frame) are
-        counted in ``stray_bytes``: such a run may not repeat. The thread CPU time of each
-        delivery is added to ``delivery_cpu_ns``.
+        counted in ``stray_bytes``: such a run may not repeat. With the pty writer installed
+        (netns isolation, lockstep running) the message is handed to the next frame instead
+        (:meth:`_deliver_at_next_frame`: the same frame, two waits fewer). The thread CPU
+        time of each delivery is added to ``delivery_cpu_ns``.
         """
         cpu0 = time.thread_time_ns()
         physics = self.physics
+        writer = self._pty_writer
+        if physics is not None and writer is not None:
+            self._deliver_at_next_frame(physics, writer, send, nbytes)
+            self.deliveries += 1
+            self.delivery_cpu_ns += time.thread_time_ns() - cpu0
+            return
         on_time = True
         if physics is not None:
             on_time = physics.wait_sitl_waiting(DELIVER_WALL_S)
@@ -686,6 +752,33 @@ class ArduPilotLockstepOwnship(SitlOwnshipBase):
                          "not repeat another bit for bit", DELIVER_WALL_S)
         self.deliveries += 1
         self.delivery_cpu_ns += time.thread_time_ns() - cpu0
+
+    def _deliver_at_next_frame(self, physics: LockstepPhysics, writer: _PtyWriter,
+                               send: Callable[[], None], nbytes: int) -> None:
+        """_deliver with the pty writer installed: encode now, write at the next frame.
+
+        ``send()`` encodes the message into the writer's ``pending`` bytes (faults of the link
+        are raised here, in the caller); the physics then writes them when it has stepped the
+        next frame, before answering it (:attr:`LockstepPhysics.before_reply`: SITL is
+        blocked on that answer), and waits until they are in SITL's serial input. SITL reads
+        them when that frame is answered: the frame the former path (wait until SITL's next
+        frame is queued, write, wait) handed them to, without its two extra waits. Two
+        messages before a frame is stepped go together, in order.
+        """
+        writer.held = True
+        try:
+            send()
+        finally:
+            writer.held = False
+        data = bytes(writer.pending)
+        writer.pending.clear()
+        if len(data) != nbytes:
+            _LOG.warning("lockstep: a delivery of %d byte(s) encoded to %d", nbytes, len(data))
+        earlier = physics.before_reply
+        if isinstance(earlier, _FrameDelivery):
+            earlier.data += data
+            return
+        physics.before_reply = _FrameDelivery(self, writer.relay, data)
 
     def _send(self, setpoint: VelocitySetpoint) -> None:
         adapter = self.adapter
@@ -767,7 +860,9 @@ class ArduPilotLockstepOwnship(SitlOwnshipBase):
             mav, file = self._mav_file
             mav.file = file  # type: ignore[attr-defined]
             self._mav_file = None
+            self._pty_writer = None
         if self.physics is not None:
+            self.physics.before_reply = None  # a delivery not yet written: nobody reads it now
             with contextlib.suppress(LockstepError):
                 self.physics.start_free_run()
 

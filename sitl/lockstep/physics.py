@@ -218,6 +218,11 @@ class LockstepPhysics:
         self.pwm_us: tuple[int, ...] = ()
         """The latest servo outputs, us."""
         self._airborne_state: tuple[float, ...] | None = None
+        self.before_reply: Callable[[], None] | None = None
+        """Called once in the serving thread after the next frame was stepped and before its
+        reply is sent, then cleared: SITL is blocked on that reply (it reads nothing until it
+        has it), so what the call hands SITL is read when this frame is answered, in every
+        run. The lockstep ownship's MAVLink deliveries (:mod:`sitl.lockstep.ownship`)."""
         self.frame_timing = False
         """Measure serve_one's thread CPU time (benchmarks): three clock reads per datagram,
         ~1 us, into recv_cpu_ns, frame_cpu_ns and send_cpu_ns."""
@@ -394,6 +399,10 @@ class LockstepPhysics:
         before = self.frames
         reply = self.handle_datagram(data)
         if reply is not None:
+            hook = self.before_reply
+            if hook is not None and self.frames != before:
+                self.before_reply = None
+                hook()
             sock.sendto(reply, addr)
         return self.frames != before
 
@@ -410,13 +419,18 @@ class LockstepPhysics:
         t1 = time.thread_time_ns()
         before = self.frames
         reply = self.handle_datagram(data)
-        t2 = time.thread_time_ns()
+        t2 = t3 = time.thread_time_ns()
         if reply is not None:
+            hook = self.before_reply
+            if hook is not None and self.frames != before:
+                self.before_reply = None
+                hook()  # its CPU is its owner's to count
+                t3 = time.thread_time_ns()
             sock.sendto(reply, addr)
-        t3 = time.thread_time_ns()
+        t4 = time.thread_time_ns()
         self.recv_cpu_ns += t1 - t0
         self.frame_cpu_ns += t2 - t1
-        self.send_cpu_ns += t3 - t2
+        self.send_cpu_ns += t4 - t3
         return self.frames != before
 
     def wait_sitl_waiting(self, timeout_s: float = 2.0) -> bool:

@@ -145,3 +145,51 @@ def test_no_frame_in_time_is_a_lockstep_error() -> None:
             physics.run_to_frame(10, wall_timeout_s=5.0, alive=lambda: "SITL exited (code -9)")
     finally:
         physics.close()
+
+
+class _OwnshipCountersTestDouble:
+    """What a frame delivery reads and counts on its lockstep ownship (test double)."""
+
+    def __init__(self, slave: int) -> None:
+        self.slave = slave
+        self.stray_bytes = self.late_deliveries = self.delivery_cpu_ns = 0
+
+    def _pty_slave(self) -> int:
+        return self.slave
+
+
+def test_frame_delivery_writes_into_the_pty_and_waits_until_it_is_in() -> None:
+    """A delivery handed to the next frame (sitl.lockstep.ownship._FrameDelivery): its bytes
+    are in SITL's serial input when the call returns, counted on time; a relay that holds
+    bytes back (its thread stopped) makes it a late delivery, after the wait, not a hang."""
+    import os
+    import termios
+
+    from sitl.ardupilot.process import _PtyRelay, make_raw
+    from sitl.lockstep import ownship as lo
+
+    master, slave = os.openpty()
+    make_raw(slave)
+    relay = _PtyRelay(master, 9)  # the UDP side is not used here
+    own = _OwnshipCountersTestDouble(slave)
+    try:
+        lo._FrameDelivery(own, relay, b"\xfd" + b"m" * 52)()  # type: ignore[arg-type]
+        assert lo._tty_inq(slave) == 53 and own.late_deliveries == 0 and own.stray_bytes == 0
+        assert own.delivery_cpu_ns > 0
+        termios.tcflush(slave, termios.TCIFLUSH)
+        relay._stop.set()
+        relay._thread.join(timeout=5)
+        with relay._pty_lock:
+            relay._to_pty += b"queued"  # nothing flushes it now: the delivery queues behind
+        wall = lo.DELIVER_WALL_S
+        lo.DELIVER_WALL_S = 0.2
+        try:
+            t0 = time.monotonic()
+            lo._FrameDelivery(own, relay, b"late")()  # type: ignore[arg-type]
+        finally:
+            lo.DELIVER_WALL_S = wall
+        assert own.late_deliveries == 1 and time.monotonic() - t0 < 2.0
+    finally:
+        relay._sock.close()
+        for fd in (master, slave):
+            os.close(fd)

@@ -446,3 +446,31 @@ def test_frame_timing_answers_the_same_and_counts_cpu() -> None:
             double.close()
             physics.close()
     assert accepted[0] == accepted[1] and not physics.grounded
+
+
+@pytest.mark.parametrize("timing", [False, True])
+def test_before_reply_runs_once_after_the_next_frame_before_its_answer(
+        link: tuple[LockstepPhysics, SitlJsonTestDouble], timing: bool) -> None:
+    """The deliveries' hook: called once, after a frame was stepped and before SITL has its
+    answer; not for a datagram that steps nothing (a repeated count), then cleared."""
+    physics, double = link
+    physics.frame_timing = timing
+    assert _exchange(physics, double, [1000] * 6, 5) == 5
+    calls: list[tuple[int, bool]] = []
+
+    def hook() -> None:
+        double.sock.setblocking(False)
+        try:
+            answered = bool(double.sock.recv(65536, socket.MSG_PEEK))
+        except BlockingIOError:
+            answered = False
+        finally:
+            double.sock.setblocking(True)
+        calls.append((physics.frames, answered))
+
+    physics.before_reply = hook
+    double.send_frame([1000] * 6, frame_count=double.frame_counter - 1)  # a repeat: no step
+    assert not physics.serve_one() and calls == [] and physics.before_reply is hook
+    assert _exchange(physics, double, [1000] * 6, 3) == 3
+    assert calls == [(6, False)]  # the first frame stepped, its answer not yet sent
+    assert physics.before_reply is None and physics.stats().repeated == 1
