@@ -78,9 +78,11 @@ import contextlib
 import fcntl
 import logging
 import math
+import os
 import select
 import struct
 import termios
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -237,6 +239,13 @@ class LockstepOwnshipConfig:
             a setpoint can be parsed one 400 Hz loop earlier in one run than in another
             (measured: E1 repeats 0.8-5 mm apart).
         scratch_root: parent of SITL's per-run scratch directory.
+        one_cpu: while lockstep runs, SITL's main thread and the loop thread (the one calling
+            reset) share one CPU, the less busy one over PIN_SAMPLE_S (Linux affinity; the
+            loop thread's own affinity is restored when the ownship closes). The two take
+            turns (each waits while the other computes), so one CPU loses no parallelism,
+            and each hand-off is then a switch on that CPU instead of a wake-up across CPUs
+            (measured on a 2-core VM: 1.3-1.9x the real-time factor, 30-45 % less CPU per
+            frame in either process). Threads the loop thread starts meanwhile inherit it.
     """
 
     site: Site
@@ -256,6 +265,47 @@ class LockstepOwnshipConfig:
     frame_wall_timeout_s: float = 10.0
     sitl_speedup: float = 1.0
     scratch_root: Path | None = None
+    one_cpu: bool = True
+
+
+PIN_SAMPLE_S = 0.05
+"""Wall time over which the CPUs' busy time is sampled to choose the lockstep's CPU, s."""
+
+
+def _cpu_busy_ticks() -> dict[int, int]:
+    """Busy clock ticks (all but idle and iowait) per CPU since boot ({} if unreadable)."""
+    out: dict[int, int] = {}
+    try:
+        lines = Path("/proc/stat").read_text().splitlines()
+    except OSError:
+        return out
+    for line in lines:
+        name, *fields = line.split()
+        if name.startswith("cpu") and name[3:].isdigit():
+            ticks = [int(x) for x in fields]
+            out[int(name[3:])] = sum(ticks) - ticks[3] - (ticks[4] if len(ticks) > 4 else 0)
+    return out
+
+
+def _current_cpu() -> int | None:
+    """The CPU the calling thread last ran on (None if unknown)."""
+    try:
+        return int(Path("/proc/thread-self/stat").read_text().rsplit(")", 1)[1].split()[36])
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def choose_cpu(allowed: set[int], sample_s: float = PIN_SAMPLE_S) -> int:
+    """The allowed CPU that was least busy over sample_s of wall time (ties: this thread's)."""
+    before = _cpu_busy_ticks()
+    time.sleep(sample_s)
+    after = _cpu_busy_ticks()
+    here = _current_cpu()
+
+    def busy(cpu: int) -> tuple[int, int]:
+        return (after.get(cpu, 0) - before.get(cpu, 0), 0 if cpu == here else 1)
+
+    return min(sorted(allowed), key=busy)
 
 
 SETPOINT_PERIOD_S = 0.02
@@ -341,6 +391,9 @@ class ArduPilotLockstepOwnship(SitlOwnshipBase):
         """Thread CPU time of those deliveries, ns (waiting for SITL, encoding, writing)."""
         self._mav_file: tuple[object, object] | None = None
         self._pty_writer: _PtyWriter | None = None
+        self._own_affinity: tuple[int, set[int]] | None = None
+        self.lockstep_cpu: int | None = None
+        """The CPU SITL and the loop thread share while lockstep runs (None: not pinned)."""
         """Messages that had not reached SITL's serial input within DELIVER_WALL_S (0 in a
         repeatable run)."""
 
@@ -399,6 +452,8 @@ class ArduPilotLockstepOwnship(SitlOwnshipBase):
         self.link_quiet = self._quiesce_link(QUIESCE_WALL_S)
         self._write_direct_to_pty()
         physics.stop_free_run()
+        if cfg.one_cpu:
+            self._share_one_cpu()
         self.boot_done_s = physics.time_s
         # lockstep from a fixed physics time on: mode, arm, take-off at fixed frames
         assert physics.free_run_cap is not None
@@ -429,6 +484,30 @@ class ArduPilotLockstepOwnship(SitlOwnshipBase):
                                    f"take-off to {height_m:g} m: not within "
                                    f"{self.config.timeouts.takeoff_ap_s:g} s" + self._recent_text())
             self._step_for(CHECK_PERIOD_S)
+
+    def _share_one_cpu(self) -> None:
+        """SITL's main thread and this thread on one CPU (see LockstepOwnshipConfig.one_cpu)."""
+        pid = self.process.pid if self.process is not None else None
+        if pid is None or not hasattr(os, "sched_setaffinity"):
+            return
+        tid = threading.get_native_id()
+        try:
+            own = os.sched_getaffinity(0)
+            cpu = choose_cpu(own & os.sched_getaffinity(pid))
+            os.sched_setaffinity(pid, {cpu})
+            os.sched_setaffinity(0, {cpu})  # this thread only (Linux: per thread)
+        except (OSError, ValueError) as err:
+            _LOG.warning("lockstep: SITL and the loop left on their CPUs: %s", err)
+            return
+        self._own_affinity = (tid, own)
+        self.lockstep_cpu = cpu
+
+    def _restore_affinity(self) -> None:
+        """Give the loop thread its CPUs back (SITL ends with the run)."""
+        saved, self._own_affinity = self._own_affinity, None
+        if saved is not None:
+            with contextlib.suppress(OSError):
+                os.sched_setaffinity(saved[0], saved[1])
 
     def _write_direct_to_pty(self) -> None:
         """From now on the adapter's packets go straight into SITL's pty (netns isolation).
@@ -854,13 +933,15 @@ class ArduPilotLockstepOwnship(SitlOwnshipBase):
     def _before_link_closes(self, adapter: DroneKitAdapter | None) -> None:
         """Let the physics run free (it answers while DroneKit closes: SITL not stuck mid-frame).
 
-        DroneKit's own writer is put back first (see :meth:`_write_direct_to_pty`).
+        DroneKit's own writer and the loop thread's CPUs are put back first (see
+        :meth:`_write_direct_to_pty`, :meth:`_share_one_cpu`).
         """
         if self._mav_file is not None:
             mav, file = self._mav_file
             mav.file = file  # type: ignore[attr-defined]
             self._mav_file = None
             self._pty_writer = None
+        self._restore_affinity()
         if self.physics is not None:
             self.physics.before_reply = None  # a delivery not yet written: nobody reads it now
             with contextlib.suppress(LockstepError):

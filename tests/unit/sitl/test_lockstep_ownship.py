@@ -193,3 +193,31 @@ def test_frame_delivery_writes_into_the_pty_and_waits_until_it_is_in() -> None:
         relay._sock.close()
         for fd in (master, slave):
             os.close(fd)
+
+
+def test_one_cpu_pins_sitl_and_the_loop_thread_then_gives_the_cpus_back() -> None:
+    """one_cpu: SITL's main thread (here a child process standing in for it) and the calling
+    thread on one allowed CPU while lockstep runs; the thread's own CPUs back afterwards."""
+    import os
+
+    from sitl.lockstep import ownship as lo
+
+    allowed = os.sched_getaffinity(0)
+    assert lo.choose_cpu(allowed, 0.01) in allowed
+    assert lo.choose_cpu({min(allowed)}, 0.01) == min(allowed)
+    child = subprocess.Popen(["sleep", "30"])
+    try:
+        own = lo.ArduPilotLockstepOwnship.__new__(lo.ArduPilotLockstepOwnship)
+        own._own_affinity = None
+        own.lockstep_cpu = None
+        own.process = type("SitlProcessTestDouble", (), {"pid": child.pid})()  # type: ignore[assignment]
+        own._share_one_cpu()
+        cpu = own.lockstep_cpu
+        assert cpu in allowed
+        assert os.sched_getaffinity(0) == {cpu} == os.sched_getaffinity(child.pid)
+        own._restore_affinity()
+        assert os.sched_getaffinity(0) == allowed and own._own_affinity is None
+    finally:
+        os.sched_setaffinity(0, allowed)
+        child.kill()
+        child.wait()
