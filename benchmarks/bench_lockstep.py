@@ -197,8 +197,8 @@ def _budget_rows(f: dict) -> list[dict]:
          "unit": "us/frame", "note": f"recvfrom {_us(recv_ns * 1e-9, f):.1f} (kernel work, "
                                       f"blocking and waking), sendto {_us(send_ns * 1e-9, f):.1f}"},
         {"benchmark": row + "MAVLink deliveries (loop thread)", "value": deliv, "unit": "us/frame",
-         "note": f"{n_deliv} setpoints, {per}: wait for SITL's next frame, encode, write to "
-                 "SITL's pty, wait until it is in SITL's input"},
+         "note": f"{n_deliv} setpoints, {per}: encode, write into SITL's pty at the next "
+                 "frame, wait until it is in SITL's input"},
         {"benchmark": row + "rest of the loop thread", "value": rest, "unit": "us/frame",
          "note": "encounter loop (compiled), intruder JSBSim, odometry, frame stepping, counters"},
         {"benchmark": row + "MAVLink threads (DroneKit reader + writer, pty relay)", "value": mav,
