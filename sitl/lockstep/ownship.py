@@ -84,7 +84,7 @@ import struct
 import termios
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -240,12 +240,14 @@ class LockstepOwnshipConfig:
             (measured: E1 repeats 0.8-5 mm apart).
         scratch_root: parent of SITL's per-run scratch directory.
         one_cpu: while lockstep runs, SITL's main thread and the loop thread (the one calling
-            reset) share one CPU, the less busy one over PIN_SAMPLE_S (Linux affinity; the
-            loop thread's own affinity is restored when the ownship closes). The two take
-            turns (each waits while the other computes), so one CPU loses no parallelism,
-            and each hand-off is then a switch on that CPU instead of a wake-up across CPUs
-            (measured on a 2-core VM: 1.3-1.9x the real-time factor, 30-45 % less CPU per
-            frame in either process). Threads the loop thread starts meanwhile inherit it.
+            reset) share one CPU, the less busy one over PIN_SAMPLE_S (Linux affinity):
+            SITL's for the rest of its run, the loop thread's while it steps frames (between
+            steps its own CPUs are back, so what it does and the threads it starts there, a
+            rendered pipeline's detector thread, keep every CPU). The two take turns (each
+            waits while the other computes), so one CPU loses no parallelism, and each
+            hand-off is then a switch on that CPU instead of a wake-up across CPUs (measured
+            on a 2-core VM: 1.3-1.9x the real-time factor, 30-45 % less CPU per frame in
+            either process).
     """
 
     site: Site
@@ -495,19 +497,37 @@ class ArduPilotLockstepOwnship(SitlOwnshipBase):
             own = os.sched_getaffinity(0)
             cpu = choose_cpu(own & os.sched_getaffinity(pid))
             os.sched_setaffinity(pid, {cpu})
-            os.sched_setaffinity(0, {cpu})  # this thread only (Linux: per thread)
         except (OSError, ValueError) as err:
             _LOG.warning("lockstep: SITL and the loop left on their CPUs: %s", err)
             return
         self._own_affinity = (tid, own)
         self.lockstep_cpu = cpu
 
-    def _restore_affinity(self) -> None:
-        """Give the loop thread its CPUs back (SITL ends with the run)."""
-        saved, self._own_affinity = self._own_affinity, None
-        if saved is not None:
+    @contextlib.contextmanager
+    def _on_lockstep_cpu(self) -> Iterator[None]:
+        """The loop thread on the lockstep CPU for the frames stepped inside (see one_cpu)."""
+        saved, cpu = self._own_affinity, self.lockstep_cpu
+        if saved is None or cpu is None or saved[0] != threading.get_native_id():
+            yield  # not pinned, or another thread steps: left where it is
+            return
+        try:
+            os.sched_setaffinity(0, {cpu})  # this thread only (Linux: per thread)
+        except OSError:
+            yield
+            return
+        try:
+            yield
+        finally:
             with contextlib.suppress(OSError):
-                os.sched_setaffinity(saved[0], saved[1])
+                os.sched_setaffinity(0, saved[1])
+
+    def _restore_affinity(self) -> None:
+        """Forget the lockstep CPU (SITL ends with the run; the loop thread is not pinned)."""
+        saved, self._own_affinity = self._own_affinity, None
+        self.lockstep_cpu = None
+        if saved is not None and saved[0] == threading.get_native_id():
+            with contextlib.suppress(OSError):
+                os.sched_setaffinity(0, saved[1])
 
     def _write_direct_to_pty(self) -> None:
         """From now on the adapter's packets go straight into SITL's pty (netns isolation).
@@ -669,8 +689,9 @@ class ArduPilotLockstepOwnship(SitlOwnshipBase):
 
     def _step_for(self, seconds: float) -> None:
         assert self.physics is not None
-        self.physics.run_until(self.physics.time_s + seconds,
-                               self.config.frame_wall_timeout_s, self._process_check)
+        with self._on_lockstep_cpu():
+            self.physics.run_until(self.physics.time_s + seconds,
+                                   self.config.frame_wall_timeout_s, self._process_check)
 
     def _hold(self, p_ned: np.ndarray, yaw_rad: float, seconds: float) -> None:
         """Hold a position target for seconds of physics time (lockstep)."""
@@ -886,8 +907,9 @@ class ArduPilotLockstepOwnship(SitlOwnshipBase):
         if self.physics is None or self._closed:
             raise OwnshipFault(OwnshipFaultKind.LINK_LOST, "the lockstep ownship is not running")
         try:
-            self.physics.run_to_frame(self._frame_for(tick, self.physics.rate_hz),
-                                      self.config.frame_wall_timeout_s, self._process_check)
+            with self._on_lockstep_cpu():
+                self.physics.run_to_frame(self._frame_for(tick, self.physics.rate_hz),
+                                          self.config.frame_wall_timeout_s, self._process_check)
         except LockstepError as err:
             fault = self._fault(err)
             self.close()

@@ -195,9 +195,10 @@ def test_frame_delivery_writes_into_the_pty_and_waits_until_it_is_in() -> None:
             os.close(fd)
 
 
-def test_one_cpu_pins_sitl_and_the_loop_thread_then_gives_the_cpus_back() -> None:
-    """one_cpu: SITL's main thread (here a child process standing in for it) and the calling
-    thread on one allowed CPU while lockstep runs; the thread's own CPUs back afterwards."""
+def test_one_cpu_pins_sitl_and_the_loop_thread_while_it_steps() -> None:
+    """one_cpu: SITL's main thread (here a child process standing in for it) on one allowed
+    CPU, the calling thread on the same CPU only while it steps frames, its own CPUs back
+    between steps (and for the threads it starts there) and after a fault inside a step."""
     import os
 
     from sitl.lockstep import ownship as lo
@@ -213,10 +214,18 @@ def test_one_cpu_pins_sitl_and_the_loop_thread_then_gives_the_cpus_back() -> Non
         own.process = type("SitlProcessTestDouble", (), {"pid": child.pid})()  # type: ignore[assignment]
         own._share_one_cpu()
         cpu = own.lockstep_cpu
-        assert cpu in allowed
-        assert os.sched_getaffinity(0) == {cpu} == os.sched_getaffinity(child.pid)
+        assert cpu in allowed and os.sched_getaffinity(child.pid) == {cpu}
+        assert os.sched_getaffinity(0) == allowed
+        with own._on_lockstep_cpu():
+            assert os.sched_getaffinity(0) == {cpu}
+        assert os.sched_getaffinity(0) == allowed
+        with pytest.raises(RuntimeError), own._on_lockstep_cpu():
+            raise RuntimeError("a fault while stepping")
+        assert os.sched_getaffinity(0) == allowed
         own._restore_affinity()
-        assert os.sched_getaffinity(0) == allowed and own._own_affinity is None
+        assert own._own_affinity is None and own.lockstep_cpu is None
+        with own._on_lockstep_cpu():  # no longer pinned: left alone
+            assert os.sched_getaffinity(0) == allowed
     finally:
         os.sched_setaffinity(0, allowed)
         child.kill()
