@@ -22,9 +22,15 @@ physics answers a frame. The DroneKit adapter of :mod:`sitl.ardupilot.adapter` f
 ``advance_to(tick)`` steps frames until the physics time reaches ``t0 + (tick - tick0) / 600``
 (the first 800 Hz frame at or after it: see :mod:`sitl.lockstep.physics` for the rate
 choice), so the intruder, perception and CBF of the encounter loop and ArduCopter share one
-clock; a slow perception step holds SITL instead of being outrun. ``send_setpoint`` sends the
-SET_POSITION_TARGET_LOCAL_NED and waits until the relay has handed it to SITL's serial port
-before the physics may step on, so the autopilot reads it at a reproducible autopilot time.
+clock; a slow perception step holds SITL instead of being outrun. ``send_setpoint`` encodes the
+SET_POSITION_TARGET_LOCAL_NED; the physics writes it into SITL's pty once it has stepped the
+next frame, before answering it, and waits until it is in SITL's serial input, so the
+autopilot reads it at a reproducible autopilot time (in "loopback" isolation: sent through
+DroneKit once SITL waits for the next frame, then awaited the same way).
+
+Speed (bench_lockstep): in lockstep SITL's main thread and the loop thread share one CPU
+while frames are stepped (``one_cpu``), ArduCopter's classic telemetry streams are stopped
+(``classic_streams``) and the deliveries above take no thread of DroneKit's or the relay's.
 
 ``odometry()`` is the physics' truth (the JSBSim X6 ArduCopter flies), with
 ``time_s = tick0 / 600 + (t_physics - t0)``: deterministic, unlike MAVLink telemetry whose
