@@ -80,6 +80,8 @@ class Received:
     commands: list[int] = field(default_factory=list)
     param_list_requests: int = 0
     stream_requests: int = 0
+    stream_stops: int = 0
+    """REQUEST_DATA_STREAM messages with start_stop 0 (streams stopped)."""
 
 
 class FakeArduCopter:
@@ -300,6 +302,7 @@ class FakeArduCopter:
                                                 msg.param_index))
         elif kind == "REQUEST_DATA_STREAM":
             self.rx.stream_requests += 1
+            self.rx.stream_stops += msg.start_stop == 0
         elif kind == "COMMAND_LONG":
             self._command(msg)
         elif kind == "SET_POSITION_TARGET_LOCAL_NED":

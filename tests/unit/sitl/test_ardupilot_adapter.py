@@ -142,6 +142,24 @@ def test_adapter_flies_the_guided_protocol_against_the_fake() -> None:
         fake.stop()
 
 
+def test_stop_data_streams_then_the_intervals_again() -> None:
+    """The lockstep's telemetry: the classic streams stopped (REQUEST_DATA_STREAM, all, stop),
+    then the two state messages' intervals set again, acked, so the stop was handled first."""
+    port = free_udp_port()
+    fake = FakeArduCopter(port, speedup=5.0, armable_after_s=0.5).start()
+    adapter = None
+    try:
+        adapter = connected(fake, port)
+        assert fake.rx.stream_stops == 0
+        adapter.stop_data_streams()
+        adapter.set_message_interval(32, 10.0)
+        assert fake.rx.stream_stops == 1 and fake.rx.intervals[32] == pytest.approx(100000.0)
+    finally:
+        if adapter is not None:
+            adapter.close()
+        fake.stop()
+
+
 @pytest.mark.parametrize(("switch", "kind", "needle"), [
     ("refuse_mode", OwnshipFaultKind.MODE_REFUSED, "GUIDED"),
     ("refuse_arm", OwnshipFaultKind.ARM_REFUSED, "PreArm"),
