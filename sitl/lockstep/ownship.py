@@ -226,7 +226,9 @@ class LockstepOwnshipConfig:
         isolation: "auto", "netns" or "loopback" (see :mod:`sitl.ardupilot.process`).
         stream_hz: LOCAL_POSITION_NED / ATTITUDE rate during the set-up, Hz (>= 24).
         encounter_stream_hz: the same rates once lockstep starts (odometry is the truth, so
-            telemetry is only for monitoring; a low rate saves CPU), Hz; 0 leaves them.
+            telemetry is only for monitoring, ``adapter.sample()``; a low rate saves CPU:
+            2 Hz against 10 Hz measured 2.5 us less per frame in DroneKit's reader thread and
+            the relay, and less waiting for the GIL in the loop thread), Hz; 0 leaves them.
         classic_streams: keep ArduCopter's classic streams (SYS_STATUS, GPS_RAW_INT, RC and
             servo channels, VFR_HUD, ... at the 4 Hz the adapter asked for) once lockstep
             starts. Off: they are stopped before (nothing in lockstep reads them: ~100 of the
@@ -264,7 +266,7 @@ class LockstepOwnshipConfig:
     instance: int = 0
     isolation: str = "auto"
     stream_hz: float = 50.0
-    encounter_stream_hz: float = 10.0
+    encounter_stream_hz: float = 2.0
     classic_streams: bool = False
     runup_s: float = 10.0
     settle_s: float = 8.0
