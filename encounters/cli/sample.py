@@ -99,6 +99,11 @@ def cmd_sample(args: argparse.Namespace) -> int:
         print(f"note: {sum(tries)} draws of the network for {len(tries)} encounters the cards can "
               f"fly (acceptance {len(tries) / sum(tries):.1%}): the cards are conditioned on the "
               "platform's speed envelope and the pairing's ownship altitudes")
+    if mitll.is_mitll_file(args.model) and "rotorcraft" in Path(args.model).name.lower():
+        # MIT LL names the aircraft class only in the file name (uncor_1200only_rotorcraft_...)
+        print(f"note: the rotorcraft tracks are flown by the {args.mitll_platform!r} card "
+              "platform (no crewed rotorcraft airframe exists): hover and slow flight are not "
+              "represented, and draws outside its speed envelope are rejected")
     for name, value in model.fixed:
         print(f"note: {name} held at {value!r}: the draws are conditional on it")
     if unvalidated:

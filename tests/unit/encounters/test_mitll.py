@@ -145,3 +145,14 @@ def test_weighted_draws_keep_the_network_as_target_and_self_normalise(tmp_path, 
     assert "proposal, weighted" in capsys.readouterr().out
     rows = (out / "samples.csv").read_text().splitlines()[1:]
     assert sum(float(r.rsplit(",", 1)[1]) for r in rows) == pytest.approx(2.0)
+
+
+def test_rotorcraft_tracks_say_which_platform_flies_them(tmp_path, capsys):
+    from encounters.cli import main
+
+    rotor = MODELS / "uncor_1200only_rotorcraft_v1p2.txt"
+    assert main(["sample", str(rotor), "--n", "1", "--seed", "1", "--out", str(tmp_path / "r")]) == 0
+    out = capsys.readouterr().out
+    assert "rotorcraft tracks are flown by the 'c172' card platform" in out
+    assert main(["sample", str(FWSE), "--n", "1", "--seed", "1", "--out", str(tmp_path / "f")]) == 0
+    assert "rotorcraft tracks are flown" not in capsys.readouterr().out
