@@ -212,8 +212,8 @@ def _budget_rows(f: dict) -> list[dict]:
         {"benchmark": row + "both processes", "value": both, "unit": "us/frame",
          "note": f"budget for 10x: {BUDGET_US:g} us: {verdict} it"},
         {"benchmark": row + "wall time", "value": wall, "unit": "us/frame",
-         "note": f"of which waits and hand-offs (wall - CPU of both) {wall - both:.1f}; "
-                 f"10x needs <= {BUDGET_US:g}"},
+         "note": f"wall - CPU of both {wall - both:.1f} (waits and hand-offs; below 0 where "
+                 f"helper threads ran beside them); 10x needs <= {BUDGET_US:g}"},
     ]
 
 
