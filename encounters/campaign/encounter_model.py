@@ -885,6 +885,14 @@ def model_from_mapping(data: Mapping[str, Any], source: str) -> EncounterModel:
     return check_path_rules(model)
 
 
+def _support_text(pairs: Sequence[tuple[str, Marginal]]) -> str:
+    """The supports of (category, marginal) pairs, for an error line: ``[3, 18] (multirotor)``."""
+    if any(m.kind == "categorical" for _, m in pairs):
+        seen = dict.fromkeys(c for _, m in pairs for c in m.values)
+        return ", ".join(repr(c) for c in seen)
+    return ", ".join(f"[{m.low:g}, {m.high:g}]" + (f" ({c})" if c else "") for c, m in pairs)
+
+
 def load_model(model: str | Path, overrides: Sequence[str] = ()) -> EncounterModel:
     """Load a model file or shipped model name; ``--set`` overrides apply to every drawn card.
 
@@ -921,10 +929,12 @@ def load_model(model: str | Path, overrides: Sequence[str] = ()) -> EncounterMod
             v = names[key]
             typed = isinstance(value, str) if v.categorical else \
                 isinstance(value, (int, float)) and not isinstance(value, bool)
-            marginals = [v.marginal(fixed)] if (not v.given or v.given in fixed) and \
-                v.name != "vertical_rate_mps" else [m for _, m in v.marginals]
+            pairs = [("", v.marginal(fixed))] if (not v.given or v.given in fixed) and \
+                v.name != "vertical_rate_mps" else list(v.marginals)
+            marginals = [m for _, m in pairs]
             if not typed or all(m.log_pdf(value) == -math.inf for m in marginals):
-                raise CardError(f"--set {text}", key, "outside the model's support of this variable")
+                raise CardError(f"--set {text}", key, "outside the model's support of this "
+                                "variable; allowed: " + _support_text(pairs))
             fixed[key] = value if v.categorical else float(value)
         else:
             card_sets.append(text)

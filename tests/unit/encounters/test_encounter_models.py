@@ -106,8 +106,12 @@ def test_set_holds_a_variable_and_refuses_derived_keys():
     assert m.card["perception"]["mode"] == "truth"
     with pytest.raises(CardError, match="approach_angle_deg"):
         load_model("suas", ["intruder.geometry=head-on"])
-    with pytest.raises(CardError, match="outside the model's support"):
+    with pytest.raises(CardError, match=r"outside the model's support.*allowed: \[\d"):
         load_model("suas", ["intruder.time_to_cpa_s=5.0"])
+    with pytest.raises(CardError, match=r"allowed: \[3, 18\] \(multirotor\), \[22, 30\] \(vtol\)"):
+        load_model("suas", ["intruder.speed_mps=999"])
+    with pytest.raises(CardError, match="allowed: 'multirotor', 'vtol'"):
+        load_model("suas", ['intruder.platform="jet"'])
 
 
 def _bad_model(tmp_path: Path, old: str, new: str) -> Path:
