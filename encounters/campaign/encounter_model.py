@@ -229,13 +229,25 @@ class Variable:
         """
         if self.name != "vertical_rate_mps":
             return -math.inf, math.inf
+        h_cpa, t_path = self.path_times(draw)
+        return self.rate_bounds(h_cpa, h_cpa, t_path)
+
+    def path_times(self, draw: Mapping[str, float | str]) -> tuple[float, float]:
+        """(CPA height above the site H, m; climbing time before CPA T - L, s) of a draw."""
         h_cpa = float(draw["ownship.altitude_m"]) + float(draw["vertical_miss_m"])
-        t_cpa = float(draw["intruder.time_to_cpa_s"]) - self.lead_s(draw)
-        lo = (h_cpa - self.ceiling_m) / t_cpa
-        hi = (h_cpa - self.floor_m) / t_cpa
+        return h_cpa, float(draw["intruder.time_to_cpa_s"]) - self.lead_s(draw)
+
+    def rate_bounds(self, h_lo: float, h_hi: float, t_path: float) -> tuple[float, float]:
+        """The rates (m/s, climb positive) that keep every path in [floor_m, ceiling_m].
+
+        For CPA heights in [h_lo, h_hi] and a climbing time t_path before CPA (one draw:
+        h_lo = h_hi; over a model's support: its tightest corner, see check_path_rules).
+        """
+        lo = (h_hi - self.ceiling_m) / t_path
+        hi = (h_lo - self.floor_m) / t_path
         if self.after_cpa_s > 0.0:
-            lo = max(lo, -(h_cpa - self.floor_m) / self.after_cpa_s)
-            hi = min(hi, (self.ceiling_m - h_cpa) / self.after_cpa_s)
+            lo = max(lo, -(h_lo - self.floor_m) / self.after_cpa_s)
+            hi = min(hi, (self.ceiling_m - h_hi) / self.after_cpa_s)
         return lo, hi
 
     def marginal(self, draw: Mapping[str, float | str], proposal: bool = False) -> Marginal:
@@ -408,9 +420,8 @@ class EncounterModel:
         v = self.variable("vertical_rate_mps")
         rate = float(draw["vertical_rate_mps"])
         own = float(draw["ownship.altitude_m"])
-        h_cpa = own + float(draw["vertical_miss_m"])
-        t_cpa = float(draw["intruder.time_to_cpa_s"]) - v.lead_s(draw)
-        start = min(max(h_cpa - rate * t_cpa, v.floor_m), v.ceiling_m)
+        h_cpa, t_path = v.path_times(draw)
+        start = min(max(h_cpa - rate * t_path, v.floor_m), v.ceiling_m)
         offset = round(start - own, 6)
         while own + offset < v.floor_m:  # the card's start height: own + offset, as a float
             offset = math.nextafter(offset, math.inf)
@@ -731,11 +742,7 @@ def check_path_rules(model: EncounterModel) -> EncounterModel:
                                                    f"floor_m {v.floor_m:g} and ceiling_m {v.ceiling_m:g}, "
                                                    "else the truncation of the rate can leave nothing")
         # every draw's bounds contain [lo_all, hi_all]: the tightest corner of the support
-        lo_all = (h_hi - v.ceiling_m) / t_hi
-        hi_all = (h_lo - v.floor_m) / t_hi
-        if after > 0.0:
-            lo_all = max(lo_all, -(h_lo - v.floor_m) / after)
-            hi_all = min(hi_all, (v.ceiling_m - h_hi) / after)
+        lo_all, hi_all = v.rate_bounds(h_lo, h_hi, t_hi)
         named = [(f"proposals.{pname}.variables.vertical_rate_mps", c, q)
                  for pname, prop in model.named_proposals
                  for vname, parts, _ in prop.variables if vname == v.name for c, q in parts]
