@@ -93,6 +93,7 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -132,6 +133,46 @@ def _tty_inq(fd: int) -> int:
         return struct.unpack("i", fcntl.ioctl(fd, termios.TIOCINQ, b"\0\0\0\0"))[0]
     except OSError:
         return -1
+
+
+def _wait_in_serial_input(counters: Any, slave: int | None, relay: object | None,
+                          queued_before: int, relayed_before: int, nbytes: int) -> bool:
+    """Wait (DELIVER_WALL_S of wall time at most) until nbytes just sent are in SITL's serial input.
+
+    With a relay: until its byte count has grown by nbytes with nothing of it still pending,
+    and the pty slave's input queue (TIOCINQ) holds all it wrote since; without one, until
+    that queue holds nbytes more. Bytes beyond nbytes that the relay wrote meanwhile are
+    counted in ``counters.stray_bytes`` (the lockstep ownship's). True if they arrived in time.
+    """
+    deadline = time.monotonic() + DELIVER_WALL_S
+
+    def arrived() -> bool:
+        relayed = int(getattr(relay, "bytes_in", 0)) - relayed_before
+        if relay is not None and (relayed < nbytes or getattr(relay, "_to_pty", b"")):
+            return False
+        want = relayed if relay is not None else nbytes
+        return slave is None or _tty_inq(slave) >= queued_before + want
+
+    if not arrived() and slave is not None and queued_before == 0:
+        select.select([slave], [], [], DELIVER_WALL_S)  # readable: (some) bytes are in
+    while not arrived() and time.monotonic() < deadline:
+        time.sleep(0.00002)
+    on_time = arrived()
+    if relay is not None:
+        extra = int(getattr(relay, "bytes_in", 0)) - relayed_before - nbytes
+        if extra > 0:
+            counters.stray_bytes += extra
+            _LOG.warning("lockstep: %d byte(s) besides the message reached SITL during its "
+                         "delivery: this run may not repeat another bit for bit", extra)
+    return on_time
+
+
+def _count_late_delivery(counters: Any) -> None:
+    """Count (in ``counters.late_deliveries``) and say a message not in SITL within DELIVER_WALL_S."""
+    counters.late_deliveries += 1
+    _LOG.warning("lockstep: a message did not reach SITL within %g s (wall): this run may "
+                 "not repeat another bit for bit", DELIVER_WALL_S)
+
 
 class _PtyWriter:
     """pymavlink's writer (``MAVLink.file``) in lockstep: packets straight into SITL's pty.
@@ -178,30 +219,12 @@ class _FrameDelivery:
             queued_before = _tty_inq(slave) if slave is not None else 0
             relayed_before = int(getattr(relay, "bytes_in", 0))
             relay.write_direct(data)  # type: ignore[attr-defined]
-            deadline = time.monotonic() + DELIVER_WALL_S
-
-            def arrived() -> bool:
-                relayed = int(getattr(relay, "bytes_in", 0)) - relayed_before
-                if relayed < len(data) or getattr(relay, "_to_pty", b""):
-                    return False
-                return slave is None or _tty_inq(slave) >= queued_before + relayed
-
-            if not arrived() and slave is not None and queued_before == 0:
-                select.select([slave], [], [], DELIVER_WALL_S)  # readable: (some) bytes are in
-            while not arrived() and time.monotonic() < deadline:
-                time.sleep(0.00002)
-            on_time = arrived()
-            extra = int(getattr(relay, "bytes_in", 0)) - relayed_before - len(data)
-            if extra > 0:
-                own.stray_bytes += extra
-                _LOG.warning("lockstep: %d byte(s) besides the message reached SITL during its "
-                             "delivery: this run may not repeat another bit for bit", extra)
+            on_time = _wait_in_serial_input(own, slave, relay, queued_before, relayed_before,
+                                            len(data))
         except (OSError, ValueError) as err:  # the pty is gone: SITL's end shows as a fault
             _LOG.warning("lockstep: delivery failed: %s", err)
         if not on_time:
-            own.late_deliveries += 1
-            _LOG.warning("lockstep: a message did not reach SITL within %g s (wall): this run may "
-                         "not repeat another bit for bit", DELIVER_WALL_S)
+            _count_late_delivery(own)
         own.delivery_cpu_ns += time.thread_time_ns() - cpu0
 
 
@@ -827,37 +850,19 @@ class ArduPilotLockstepOwnship(SitlOwnshipBase):
         queued_before = _tty_inq(slave) if slave is not None else 0
         relayed_before = int(getattr(relay, "bytes_in", 0))
         send()
-        deadline = time.monotonic() + DELIVER_WALL_S
         if slave is not None:
-            def arrived() -> bool:
-                relayed = int(getattr(relay, "bytes_in", 0)) - relayed_before
-                if relay is not None and (relayed < nbytes or getattr(relay, "_to_pty", b"")):
-                    return False
-                want = relayed if relay is not None else nbytes
-                return _tty_inq(slave) >= queued_before + want
-
-            if queued_before == 0:  # the usual case: readable = (some) bytes arrived
-                select.select([slave], [], [], DELIVER_WALL_S)
-            while not arrived() and time.monotonic() < deadline:
-                time.sleep(0.00002)
-            on_time = on_time and arrived()
-            if relay is not None:
-                extra = int(getattr(relay, "bytes_in", 0)) - relayed_before - nbytes
-                if extra > 0:
-                    self.stray_bytes += extra
-                    _LOG.warning("lockstep: %d byte(s) besides the message reached SITL during "
-                                 "its delivery: this run may not repeat another bit for bit",
-                                 extra)
+            arrived = _wait_in_serial_input(self, slave, relay, queued_before, relayed_before,
+                                            nbytes)
+            on_time = on_time and arrived
         else:
+            deadline = time.monotonic() + DELIVER_WALL_S
             queue = self._out_queue()
             while queue is not None and not queue.empty() and time.monotonic() < deadline:  # type: ignore[attr-defined]
                 time.sleep(0.00005)
             time.sleep(0.0005)
             on_time = on_time and (queue is None or queue.empty())  # type: ignore[attr-defined]
         if not on_time:
-            self.late_deliveries += 1
-            _LOG.warning("lockstep: a message did not reach SITL within %g s (wall): this run may "
-                         "not repeat another bit for bit", DELIVER_WALL_S)
+            _count_late_delivery(self)
         self.deliveries += 1
         self.delivery_cpu_ns += time.thread_time_ns() - cpu0
 
