@@ -26,8 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-EVENTS = ("nmac", "loss_of_separation")
-Z95 = 1.959963984540054  # two-sided 95 % normal quantile, as the weighted intervals
+from encounters.campaign.importance import EVENTS, Z95
 
 
 def pooled(rates: list[dict]) -> dict:
