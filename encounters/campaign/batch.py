@@ -413,8 +413,18 @@ def manifest_of(spec: BatchSpec, tasks: Sequence[Task]) -> dict[str, Any]:
         "spec": {**dataclasses.asdict(spec), "cards": list(spec.cards),
                  "weathers": list(spec.weathers), "policies": list(spec.policies),
                  "overrides": list(spec.overrides)},
-        "cards": {f"{t.key.scenario}/{t.key.weather}": card_fingerprint(t.card) for t in tasks},
+        "cards": card_fingerprints(tasks, card_fingerprint),
     }
+
+
+def card_fingerprints(tasks: Sequence[Task], fingerprint: Callable[[Card], str]) -> dict[str, str]:
+    """``scenario/weather`` -> fingerprint of its card, one per key (every run shares its card)."""
+    out: dict[str, str] = {}
+    for t in tasks:
+        key = f"{t.key.scenario}/{t.key.weather}"
+        if key not in out:
+            out[key] = fingerprint(t.card)
+    return out
 
 
 def spec_from_manifest(manifest: dict[str, Any]) -> BatchSpec:
@@ -839,7 +849,7 @@ def run_batch(spec: BatchSpec, out_dir: Path, *, workers: int = 2, engine: str =
     if not tasks:
         raise VisafeSimError("the batch has no runs")
     manifest = manifest_of(spec, tasks)
-    legacy = {f"{t.key.scenario}/{t.key.weather}": legacy_card_fingerprint(t.card) for t in tasks}
+    legacy = card_fingerprints(tasks, legacy_card_fingerprint)
     if resume and ResultStore.exists_in(out_dir):
         stored = _stored_manifest(out_dir)
         if stored is not None:  # refuse another batch before taking its lock
